@@ -14,7 +14,7 @@ use gazemap_formats::{NumericTable, read_numeric_columns, write_atomic};
 use gazemap_gp::faer::MatRef;
 use gazemap_gp::{
     Basis, BetaMode, FitEvent, GpModel, GpParams, Hyperparameters, Inducing, KernelKind, Method,
-    TrainingData,
+    TrainingData, WarmStart,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -57,6 +57,19 @@ pub enum GprCommand {
     ///   gazemap gpr predict --model model.json --data test.csv --out pred.csv --alpha 0.05
     #[command(verbatim_doc_comment)]
     Predict(PredictArgs),
+}
+
+fn parse_warm_start(s: &str) -> Result<WarmStart, String> {
+    match s {
+        "auto" => Ok(WarmStart::Auto),
+        "off" => Ok(WarmStart::Off),
+        n => n
+            .parse::<usize>()
+            .ok()
+            .filter(|&k| k >= 2)
+            .map(WarmStart::Subset)
+            .ok_or_else(|| format!("expected auto, off or a number of rows >= 2, got {n:?}")),
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -135,6 +148,11 @@ pub struct FitArgs {
     /// Extra optimizer runs from seeded random starts.
     #[arg(long, default_value_t = 0)]
     pub restarts: usize,
+    /// Start the search from the optimum of a looser search on a seeded random subset:
+    /// `auto` (exact fits of ≥ 1500 rows on 500; sparse fits on max(10·inducing, rows/10)),
+    /// `off`, or a number of rows. The search on all rows then runs to the usual tolerances.
+    #[arg(long, default_value = "auto", value_name = "auto|off|N", value_parser = parse_warm_start)]
+    pub warm_start: WarmStart,
     /// Seed of every random choice (restarts, subsets, k-means++).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -216,6 +234,7 @@ fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
         .inducing(Inducing::KMeans(args.inducing))
         .subset_size(args.subset)
         .restarts(args.restarts)
+        .warm_start(args.warm_start)
         .seed(args.seed);
     if let Some(spec) = &args.fixed {
         params = params.fixed(parse_fixed(spec)?);

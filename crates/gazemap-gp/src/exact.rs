@@ -23,17 +23,6 @@ use crate::kernel::Kernel;
 use crate::linalg::{self, Rows};
 use crate::params::BetaMode;
 
-/// Which gradient an evaluation should provide.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum GradAt {
-    /// No gradient.
-    None,
-    /// At the profiled s* = q/m.
-    Profiled,
-    /// At a given s = σf².
-    S(f64),
-}
-
 /// The pieces of the likelihood at one (kernel, λ), independent of σf².
 #[derive(Debug, Clone)]
 pub(crate) struct CoreEval {
@@ -58,9 +47,6 @@ pub(crate) struct CoreEval {
     pub penalty: f64,
     /// ∂penalty/∂θⱼ, same layout as `grad_a` (empty when zero).
     pub grad_penalty: Vec<f64>,
-    /// A gradient already combined at one s, `(s, ∂L/∂θ)`, used instead of aⱼ, bⱼ (sparse
-    /// methods contract their gradient weights at the s they were evaluated for).
-    pub grad_combined: Option<(f64, Vec<f64>)>,
     /// Factors for prediction, if requested.
     pub factors: Option<ExactFactors>,
 }
@@ -112,13 +98,6 @@ impl CoreEval {
 
     /// ∂L/∂θⱼ at `s` for the C-parameters [η…, ln λ].
     pub fn grad_c_at(&self, s: f64) -> Vec<f64> {
-        if let Some((s_used, g)) = &self.grad_combined {
-            debug_assert!(
-                (s_used - s).abs() <= 1e-12 * s.abs(),
-                "gradient combined at {s_used}, asked at {s}"
-            );
-            return g.clone();
-        }
         self.grad_a
             .iter()
             .zip(&self.grad_b)
@@ -215,7 +194,6 @@ impl ExactProblem<'_> {
             grad_b,
             penalty: 0.0,
             grad_penalty: Vec::new(),
-            grad_combined: None,
             factors,
         })
     }

@@ -8,23 +8,41 @@
 //! unconstrained optimum in s; when s* or σn = √(λs*) ends outside its bounds, a short
 //! unprofiled search (σf, ℓ, σn) continues from the clamped point so that the bounds hold.
 
+use std::cell::RefCell;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::data::TrainingData;
 use crate::error::{GpError, Result};
-use crate::exact::{CoreEval, ExactProblem, GradAt};
+use crate::exact::{CoreEval, ExactProblem};
 use crate::kernel::{AnyKernel, Kernel};
 use crate::model::{FitReport, GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver, Silent};
 use crate::optim::{self, OptimOptions, StopReason};
 use crate::params::{
-    ActiveSet, BetaMode, Bounds, GpParams, Hyperparameters, Method, ValidGpParams,
+    ActiveSet, BetaMode, Bounds, GpParams, Hyperparameters, Method, ValidGpParams, WarmStart,
 };
 
 /// Noise-to-signal ratio below which duplicate training points are an error for fixed
 /// hyperparameters (the covariance is singular up to jitter).
 const DUPLICATE_NOISE_RATIO: f64 = 1e-6;
+
+/// Warm start ([`WarmStart::Auto`]) of exact fits: a subset of this many points, used when the
+/// data have at least `WARM_EXACT_MIN_RATIO` times as many (an exact evaluation costs O(n³), so
+/// the subset's search costs 1/27 or less of the full one).
+const WARM_EXACT_POINTS: usize = 500;
+const WARM_EXACT_MIN_RATIO: usize = 3;
+/// Warm start of sparse fits: max(10·m, n/10) points, used when n is at least 4 times that.
+const WARM_SPARSE_PER_INDUCING: usize = 10;
+const WARM_SPARSE_FRACTION: usize = 10;
+const WARM_SPARSE_MIN_RATIO: usize = 4;
+/// The warm start's search stops earlier than the final one (it only has to land near the
+/// optimum).
+const WARM_FTOL: f64 = 1e-6;
+const WARM_GTOL_REL: f64 = 1e-4;
+/// Makes the warm-start subset independent of the subset-of-data and k-means draws.
+const WARM_SEED_SALT: u64 = 0x5741_524d;
 
 /// MATLAB `fitrgp`-like defaults: ℓ₀ = mean of the column standard deviations of X (per
 /// column for ARD; a constant column gets 1), σf₀ = σn₀ = std(y)/√2.
@@ -66,8 +84,9 @@ impl LogBounds {
     }
 }
 
-/// The likelihood evaluator of one method: (kernel, λ, which gradient) → pieces.
-pub(crate) type Evaluator<'a> = dyn Fn(&AnyKernel, f64, GradAt) -> Result<CoreEval> + 'a;
+/// The likelihood evaluator of one method: (kernel, λ, with gradient?) → pieces. The pieces
+/// hold the gradient for every s = σf² (see [`CoreEval::grad_c_at`]).
+pub(crate) type Evaluator<'a> = dyn Fn(&AnyKernel, f64, bool) -> Result<CoreEval> + 'a;
 
 /// Full (σf, ℓ, σn) value and gradient of L from the pieces at s = σf².
 pub(crate) fn full_value_grad(core: &CoreEval, s: f64) -> (f64, Vec<f64>) {
@@ -81,24 +100,35 @@ pub(crate) fn full_value_grad(core: &CoreEval, s: f64) -> (f64, Vec<f64>) {
     (core.lml_at(s), g)
 }
 
-struct RunOutcome {
-    x: Vec<f64>,
-    f: f64,
-    iterations: usize,
-    evaluations: usize,
-    reason: StopReason,
+/// The result of a search: the hyperparameters, the report (without final LML / jitter, filled
+/// in by the caller) and the evaluation at the optimum (with its gradient, without factors), so
+/// that the caller does not evaluate the optimum again.
+pub(crate) struct Optimum {
+    pub hyper: Hyperparameters,
+    pub report: FitReport,
+    pub core: Option<CoreEval>,
+    /// The best run's final L-BFGS correction pairs (s, y) in its search variables.
+    pub history: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
-/// Maximizes the likelihood; returns the hyperparameters and the report (without final LML /
-/// jitter, filled in by the caller).
+/// The best evaluation seen so far by one search, keyed by its search vector.
+struct Best {
+    u: Vec<f64>,
+    f: f64,
+    core: CoreEval,
+}
+
+/// Maximizes the likelihood. `history` seeds the first run's curvature pairs (ignored when its
+/// vectors do not have the length of the search variables).
 pub(crate) fn optimize(
     eval: &Evaluator<'_>,
     kernel0: &AnyKernel,
     init: &Hyperparameters,
     bounds: &LogBounds,
     params: &GpParams,
+    history: &[(Vec<f64>, Vec<f64>)],
     observer: &mut dyn FitObserver,
-) -> Result<(Hyperparameters, FitReport)> {
+) -> Result<Optimum> {
     let k = kernel0.n_params();
     let profiled = params.profile_sigma_f;
     let opts: OptimOptions = params.optim;
@@ -122,27 +152,42 @@ pub(crate) fn optimize(
             full_u(h)
         }
     };
+    let best_seen: RefCell<Option<Best>> = RefCell::new(None);
+    let remember = |u: &[f64], f: f64, mut core: CoreEval| {
+        let mut b = best_seen.borrow_mut();
+        if b.as_ref().is_none_or(|b| f < b.f) {
+            core.factors = None;
+            *b = Some(Best {
+                u: u.to_vec(),
+                f,
+                core,
+            });
+        }
+    };
     let objective = |u: &[f64]| -> Result<(f64, Vec<f64>)> {
         let mut kern = kernel0.clone();
         if profiled {
             kern.set_log_params(&u[..k]);
             let lambda = u[k].exp();
-            let core = eval(&kern, lambda, GradAt::Profiled)?;
+            let core = eval(&kern, lambda, true)?;
             let s = core.s_opt();
             let g = core.grad_c_at(s);
-            Ok((-core.lml_at(s), g.iter().map(|v| -v).collect()))
+            let f = -core.lml_at(s);
+            remember(u, f, core);
+            Ok((f, g.iter().map(|v| -v).collect()))
         } else {
             kern.set_log_params(&u[1..=k]);
             let s = (2.0 * u[0]).exp();
             let lambda = (2.0 * (u[k + 1] - u[0])).exp();
-            let core = eval(&kern, lambda, GradAt::S(s))?;
+            let core = eval(&kern, lambda, true)?;
             let (v, g) = full_value_grad(&core, s);
+            remember(u, -v, core);
             Ok((-v, g.iter().map(|v| -v).collect()))
         }
     };
     let runs = 1 + params.restarts;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    let mut best: Option<RunOutcome> = None;
+    let mut best: Option<optim::OptimResult> = None;
     let mut evaluations = 0;
     let mut first_err = None;
     for run in 0..runs {
@@ -155,7 +200,12 @@ pub(crate) fn optimize(
                 .map(|(&a, &b)| rng.random_range(a..=b))
                 .collect()
         };
-        let res = optim::minimize(objective, &u0, &lo, &hi, &opts, |it, f, g| {
+        let seed_history = if run == 0 && history.iter().all(|h| h.0.len() == lo.len()) {
+            history
+        } else {
+            &[]
+        };
+        let res = optim::minimize(objective, &u0, &lo, &hi, &opts, seed_history, |it, f, g| {
             observer.on_event(&FitEvent::Iteration {
                 run,
                 iteration: it,
@@ -168,13 +218,7 @@ pub(crate) fn optimize(
             Ok(r) => {
                 evaluations += r.evaluations;
                 if best.as_ref().is_none_or(|b| r.f < b.f) {
-                    best = Some(RunOutcome {
-                        x: r.x,
-                        f: r.f,
-                        iterations: r.iterations,
-                        evaluations: r.evaluations,
-                        reason: r.reason,
-                    });
+                    best = Some(r);
                 }
             }
             // A random restart may start where the matrix is singular; the first run may not.
@@ -188,12 +232,21 @@ pub(crate) fn optimize(
     let Some(mut best) = best else {
         return Err(first_err.expect("no run succeeded, so one failed"));
     };
+    // The optimizer's best point was evaluated during the search: reuse that evaluation.
+    let mut best_core = best_seen
+        .into_inner()
+        .filter(|b| b.u == best.x)
+        .map(|b| b.core);
     let mut hyper = if profiled {
-        let mut kern = kernel0.clone();
-        kern.set_log_params(&best.x[..k]);
         let lambda = best.x[k].exp();
-        let core = eval(&kern, lambda, GradAt::None)?;
-        let s = core.s_opt();
+        let s = match &best_core {
+            Some(core) => core.s_opt(),
+            None => {
+                let mut kern = kernel0.clone();
+                kern.set_log_params(&best.x[..k]);
+                eval(&kern, lambda, false)?.s_opt()
+            }
+        };
         Hyperparameters {
             sigma_f: s.sqrt(),
             length_scale: best.x[..k].iter().map(|e| e.exp()).collect(),
@@ -219,18 +272,20 @@ pub(crate) fn optimize(
                 .zip(flo.iter().zip(&fhi))
                 .map(|(v, (a, b))| v.clamp(*a, *b))
                 .collect();
-            let (h2, rep2) = optimize(
+            let cont = optimize(
                 eval,
                 kernel0,
                 &from_full_u(&clamped, k),
                 bounds,
                 &p2,
+                &[],
                 observer,
             )?;
-            hyper = h2;
-            best.iterations += rep2.iterations;
-            evaluations += rep2.evaluations;
-            best.reason = rep2.stop_reason.unwrap_or(StopReason::MaxIterations);
+            hyper = cont.hyper;
+            best_core = cont.core;
+            best.iterations += cont.report.iterations;
+            evaluations += cont.report.evaluations;
+            best.reason = cont.report.stop_reason.unwrap_or(StopReason::MaxIterations);
         }
     }
     let report = FitReport {
@@ -244,8 +299,15 @@ pub(crate) fn optimize(
         gradient_norm: f64::NAN,
         jitter: 0.0,
         profiled,
+        warm_start_points: 0,
+        warm_start_evaluations: 0,
     };
-    Ok((hyper, report))
+    Ok(Optimum {
+        hyper,
+        report,
+        core: best_core,
+        history: std::mem::take(&mut best.history),
+    })
 }
 
 fn full_bounds(b: &LogBounds) -> (Vec<f64>, Vec<f64>) {
@@ -338,13 +400,51 @@ impl ValidGpParams {
     }
 }
 
-/// Hyperparameters and report, fitted or fixed, for evaluator `eval` on `data`.
+/// What [`choose_hyperparameters`] decided.
+pub(crate) struct Chosen {
+    pub hyper: Hyperparameters,
+    pub report: FitReport,
+    pub bounds: Option<LogBounds>,
+    /// The evaluation at `hyper` made during the search (gradient included, no factors).
+    pub core: Option<CoreEval>,
+}
+
+/// A seeded random subset of the training data for the warm start, or `None` when `params`
+/// asks for none (see [`WarmStart`]). `m` is the number of inducing points of a sparse method.
+pub(crate) fn warm_start_subset(
+    params: &GpParams,
+    data: &TrainingData,
+    m: Option<usize>,
+) -> Option<TrainingData> {
+    if params.fixed.is_some() || params.initial.is_some() {
+        return None;
+    }
+    let n = data.n();
+    let size = match (params.warm_start, m) {
+        (WarmStart::Off, _) => return None,
+        (WarmStart::Subset(k), _) => k,
+        (WarmStart::Auto, None) => WARM_EXACT_POINTS,
+        (WarmStart::Auto, Some(m)) => (WARM_SPARSE_PER_INDUCING * m).max(n / WARM_SPARSE_FRACTION),
+    };
+    let worth_it = match (params.warm_start, m) {
+        (WarmStart::Auto, None) => n >= WARM_EXACT_MIN_RATIO * size,
+        (WarmStart::Auto, Some(_)) => n >= WARM_SPARSE_MIN_RATIO * size,
+        _ => size < n,
+    };
+    (worth_it && size >= 2)
+        .then(|| data.subset(&random_subset(n, size, params.seed ^ WARM_SEED_SALT)))
+}
+
+/// Hyperparameters and report, fitted or fixed, for evaluator `eval` on `data`. With `warm`
+/// (the same likelihood on a subset of the data, see [`warm_start_subset`]), the search on all
+/// data starts from the optimum of a looser search on the subset.
 pub(crate) fn choose_hyperparameters(
     params: &GpParams,
     data: &TrainingData,
     eval: &Evaluator<'_>,
+    warm: Option<(&Evaluator<'_>, usize)>,
     observer: &mut dyn FitObserver,
-) -> Result<(Hyperparameters, FitReport, Option<LogBounds>)> {
+) -> Result<Chosen> {
     let defaults = default_initial(data, params)?;
     if let Some(h) = &params.fixed {
         make_kernel(params, h, data.dim())?;
@@ -368,14 +468,54 @@ pub(crate) fn choose_hyperparameters(
             gradient_norm: f64::NAN,
             jitter: 0.0,
             profiled: false,
+            warm_start_points: 0,
+            warm_start_evaluations: 0,
         };
-        return Ok((h.clone(), report, None));
+        return Ok(Chosen {
+            hyper: h.clone(),
+            report,
+            bounds: None,
+            core: None,
+        });
     }
-    let init = params.initial.clone().unwrap_or_else(|| defaults.clone());
+    let mut init = params.initial.clone().unwrap_or_else(|| defaults.clone());
     let kernel0 = make_kernel(params, &init, data.dim())?;
     let bounds = LogBounds::new(&params.bounds, &defaults.length_scale, data.y_std());
-    let (h, rep) = optimize(eval, &kernel0, &init, &bounds, params, observer)?;
-    Ok((h, rep, Some(bounds)))
+    let mut warm_points = 0;
+    let mut warm_evaluations = 0;
+    let mut history = Vec::new();
+    if let Some((warm_eval, points)) = warm {
+        observer.on_event(&FitEvent::Stage("warm start on a subset"));
+        let mut loose = params.clone();
+        loose.restarts = 0;
+        loose.optim.ftol = loose.optim.ftol.max(WARM_FTOL);
+        loose.optim.gtol_rel = loose.optim.gtol_rel.max(WARM_GTOL_REL);
+        // A failed warm start (e.g. a singular subset) only costs its time: start from the
+        // defaults as without it.
+        if let Ok(w) = optimize(warm_eval, &kernel0, &init, &bounds, &loose, &[], observer) {
+            init = w.hyper;
+            warm_points = points;
+            warm_evaluations = w.report.evaluations;
+            // The likelihood is a sum over the points: its curvature grows like n, so the
+            // subset's curvature pairs, with y scaled by n / n_subset, seed the full search.
+            let scale = data.n() as f64 / points as f64;
+            history = w
+                .history
+                .into_iter()
+                .map(|(s, y)| (s, y.iter().map(|v| v * scale).collect()))
+                .collect();
+        }
+        observer.on_event(&FitEvent::Stage("search on all data"));
+    }
+    let mut opt = optimize(eval, &kernel0, &init, &bounds, params, &history, observer)?;
+    opt.report.warm_start_points = warm_points;
+    opt.report.warm_start_evaluations = warm_evaluations;
+    Ok(Chosen {
+        hyper: opt.hyper,
+        report: opt.report,
+        bounds: Some(bounds),
+        core: opt.core,
+    })
 }
 
 fn fit_exact(
@@ -395,15 +535,43 @@ fn fit_exact(
             params.beta
         },
     };
-    let eval =
-        |k: &AnyKernel, lam: f64, grad: GradAt| prob.eval(k, lam, grad != GradAt::None, false);
-    let (hyper, mut report, bounds) = choose_hyperparameters(params, data, &eval, observer)?;
+    let eval = |k: &AnyKernel, lam: f64, grad: bool| prob.eval(k, lam, grad, false);
+    let sub = warm_start_subset(params, data, None);
+    let sub_design = sub.as_ref().map(|d| d.design(params.basis)).transpose()?;
+    let sub_prob = sub
+        .as_ref()
+        .zip(sub_design.as_ref())
+        .map(|(d, (h, p))| ExactProblem {
+            x: d.rows(),
+            y: d.y(),
+            h,
+            p: *p,
+            beta_mode: prob.beta_mode,
+        });
+    let sub_eval = |k: &AnyKernel, lam: f64, grad: bool| {
+        let pr = sub_prob.as_ref().expect("only called with a subset");
+        pr.eval(k, lam, grad, false)
+    };
+    let warm = sub.as_ref().map(|d| (&sub_eval as &Evaluator<'_>, d.n()));
+    let Chosen {
+        hyper,
+        mut report,
+        bounds,
+        core: searched,
+    } = choose_hyperparameters(params, data, &eval, warm, observer)?;
     observer.on_event(&FitEvent::Stage("final factorization"));
     let kernel = make_kernel(params, &hyper, data.dim())?;
     let s = hyper.sigma_f * hyper.sigma_f;
     let lambda = hyper.sigma_n * hyper.sigma_n / s;
-    let core = prob.eval(&kernel, lambda, true, true)?;
-    finish_report(&mut report, &core, &hyper, bounds.as_ref());
+    // The gradient at the optimum is known from the search; only the factors are new.
+    let core = prob.eval(&kernel, lambda, searched.is_none(), true)?;
+    finish_report(
+        &mut report,
+        searched.as_ref().unwrap_or(&core),
+        &hyper,
+        bounds.as_ref(),
+    );
+    report.jitter = core.jitter;
     let f = core.factors.clone().expect("factors were requested");
     let marginal =
         (prob.beta_mode == BetaMode::Marginal && p > 0).then(|| (f.g.clone(), f.l_a.clone()));
@@ -580,7 +748,7 @@ impl ValidGpParams {
                 prob.eval(&kernel, lambda, true, false)?
             }
             Method::Fitc | Method::Vfe => {
-                crate::sparse::evaluate_at(params, data, &kernel, lambda, s)?
+                crate::sparse::evaluate_at(params, data, &kernel, lambda)?
             }
         };
         let (value, gradient) = full_value_grad(&core, s);

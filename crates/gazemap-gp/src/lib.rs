@@ -61,7 +61,7 @@
 //! | --- | --- | --- | --- |
 //! | `basis` | `Linear` | `None`, `Constant`, `Linear`, `Custom` | h(x) of the mean; `Custom` takes H from [`TrainingData::with_basis_columns`] |
 //! | `kernel` | `SquaredExponential` | `SquaredExponential`, `ArdSquaredExponential`, `Matern52` | correlation ρ |
-//! | `beta` | `Plugin` | `Plugin`, `Marginal` | GLS β with β-profiled likelihood (MATLAB `fitrgp`), or β marginalized (R&W §2.7; exact / SoD only) |
+//! | `beta` | `Plugin` | `Plugin`, `Marginal` | GLS β with β-profiled likelihood (MATLAB `fitrgp`), or β marginalized (R&W §2.7; every method) |
 //! | `method` | `Exact` | `Exact`, `SubsetOfData`, `Fitc`, `Vfe` | exact GP (n ≲ 10k) or an approximation |
 //! | `fixed` | none | σf > 0, ℓ > 0, σn ≥ 0 | skip the optimizer and evaluate at these values |
 //! | `initial` | ℓ₀ = mean column std of X (per column for ARD), σf₀ = σn₀ = std(y)/√2 | > 0 | start of the first optimizer run (MATLAB's defaults) |
@@ -73,6 +73,7 @@
 //! | `subset_size` | 2000 | ≥ 2 | size of the active set for `SubsetOfData` (`fitrgp`'s `ActiveSetSize`) |
 //! | `active_set` | `Greedy` | `Random`, `Greedy` | how the subset is chosen |
 //! | `inducing` | `KMeans(256)` | `KMeans(m)`, `Given(points)` | inducing points of FITC / VFE |
+//! | `warm_start` | `Auto` | `Auto`, `Off`, `Subset(k)` | start the search from the optimum of a looser search on a seeded random subset ([`WarmStart`]; exact n ≥ 1500 → 500 points, sparse → max(10m, n/10)); the search on all data then runs to the usual tolerances |
 //!
 //! # Semantics against MATLAB `fitrgp` and scikit-learn
 //!
@@ -123,5 +124,6 @@ pub use observer::{FitEvent, FitObserver, Silent};
 pub use optim::{OptimOptions, StopReason};
 pub use params::{
     ActiveSet, BetaMode, Bounds, GpParams, Hyperparameters, Inducing, Method, ValidGpParams,
+    WarmStart,
 };
 pub use sparse::kmeans_pp;

@@ -29,7 +29,7 @@ use crate::optim::StopReason;
 use crate::params::{BetaMode, Hyperparameters, Method};
 
 /// Version of the serialized model layout written by this build.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// How a fit went.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,6 +55,10 @@ pub struct FitReport {
     pub jitter: f64,
     /// Whether σf² was profiled out in closed form during the search.
     pub profiled: bool,
+    /// Points of the warm-start subset the search started from (0: no warm start).
+    pub warm_start_points: usize,
+    /// Objective evaluations of the warm start (on the subset; not in `evaluations`).
+    pub warm_start_evaluations: usize,
 }
 
 /// Predictions at a batch of points.
@@ -591,7 +595,7 @@ struct WirePredictor {
     marginal_l_a: Option<Vec<f64>>,
 }
 
-/// The serialized layout (format version 1).
+/// The serialized layout (format version 2: version 1 had no warm-start fields in the report).
 #[derive(Serialize, Deserialize)]
 struct Wire {
     format_version: u32,

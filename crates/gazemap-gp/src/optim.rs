@@ -64,6 +64,8 @@ pub(crate) struct OptimResult {
     pub iterations: usize,
     pub evaluations: usize,
     pub reason: StopReason,
+    /// The stored correction pairs (s, y) at the end, oldest first.
+    pub history: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 fn project(x: &mut [f64], lo: &[f64], hi: &[f64]) {
@@ -97,13 +99,16 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Minimizes `f` over the box [lo, hi] from `x0`. `f` returns (value, gradient); an `Err` from
 /// `f` at a trial point is treated as +∞ (the step is shortened), at the start it is returned.
-/// `on_iter(iteration, f, pg_norm)` is called after each accepted step.
+/// `history` seeds the curvature pairs (s, y) (e.g. from a search on a related objective), so
+/// that the first step is already a quasi-Newton step. `on_iter(iteration, f, pg_norm)` is
+/// called after each accepted step.
 pub(crate) fn minimize(
     mut f: impl FnMut(&[f64]) -> Result<(f64, Vec<f64>)>,
     x0: &[f64],
     lo: &[f64],
     hi: &[f64],
     opts: &OptimOptions,
+    history: &[(Vec<f64>, Vec<f64>)],
     mut on_iter: impl FnMut(usize, f64, f64),
 ) -> Result<OptimResult> {
     let n = x0.len();
@@ -114,8 +119,9 @@ pub(crate) fn minimize(
     if !fx.is_finite() {
         return Err(GpError::NonFiniteObjective { theta: x });
     }
-    let mut s_hist: Vec<Vec<f64>> = Vec::new();
-    let mut y_hist: Vec<Vec<f64>> = Vec::new();
+    let keep = history.len().saturating_sub(opts.memory);
+    let mut s_hist: Vec<Vec<f64>> = history[keep..].iter().map(|h| h.0.clone()).collect();
+    let mut y_hist: Vec<Vec<f64>> = history[keep..].iter().map(|h| h.1.clone()).collect();
     let mut reason = StopReason::MaxIterations;
     let mut iterations = 0;
     let mut pg = projected_gradient(&x, &g, lo, hi);
@@ -257,6 +263,7 @@ pub(crate) fn minimize(
         iterations,
         evaluations,
         reason,
+        history: s_hist.into_iter().zip(y_hist).collect(),
     })
 }
 
@@ -283,6 +290,7 @@ mod tests {
             &[-5.0, -5.0],
             &[5.0, 5.0],
             &opts,
+            &[],
             |_, _, _| {},
         )
         .unwrap();
@@ -298,6 +306,7 @@ mod tests {
             &[-5.0, -5.0],
             &[0.5, 5.0],
             &opts,
+            &[],
             |_, _, _| {},
         )
         .unwrap();

@@ -96,6 +96,26 @@ impl Default for Inducing {
     }
 }
 
+/// Where the hyperparameter search starts when no initial hyperparameters are given.
+///
+/// A search on all data from the MATLAB-like defaults spends most of its evaluations getting
+/// near the optimum; the same likelihood on a seeded random subset gets there at a fraction of
+/// the cost. The search on all data then starts from the subset's optimum and runs to the same
+/// tolerances as without a warm start, so the result is a (local) optimum of the full
+/// likelihood either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum WarmStart {
+    /// Exact fits of n ≥ 1500 points warm-start on 500; sparse fits on max(10·m, n/10) points
+    /// when n is at least 4 times that; otherwise no warm start.
+    #[default]
+    Auto,
+    /// Always start from the defaults (or the given initial values) on all data.
+    Off,
+    /// Warm-start on a random subset of this many points (when fewer than n).
+    Subset(usize),
+}
+
 /// The hyperparameters in natural units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hyperparameters {
@@ -194,6 +214,7 @@ pub struct GpParams {
     pub(crate) subset_size: usize,
     pub(crate) active_set: ActiveSet,
     pub(crate) inducing: Inducing,
+    pub(crate) warm_start: WarmStart,
 }
 
 impl Default for GpParams {
@@ -213,6 +234,7 @@ impl Default for GpParams {
             subset_size: 2000,
             active_set: ActiveSet::Greedy,
             inducing: Inducing::default(),
+            warm_start: WarmStart::default(),
         }
     }
 }
@@ -293,6 +315,12 @@ impl GpParams {
         self
     }
 
+    /// Warm start of the hyperparameter search (ignored with fixed or initial hyperparameters).
+    pub fn warm_start(mut self, w: WarmStart) -> Self {
+        self.warm_start = w;
+        self
+    }
+
     /// Checks the options that do not depend on the data.
     pub fn check(self) -> Result<ValidGpParams> {
         let bad = |name: &str, value: f64, reason| GpError::InvalidParameter {
@@ -317,11 +345,6 @@ impl GpParams {
         }
         if self.optim.max_iter == 0 || self.optim.memory == 0 {
             return Err(bad("optim.max_iter/memory", 0.0, "must be >= 1"));
-        }
-        if self.beta == BetaMode::Marginal && matches!(self.method, Method::Fitc | Method::Vfe) {
-            return Err(GpError::Unsupported(
-                "marginalized beta is implemented for the exact and subset-of-data methods; use plug-in beta with FITC/VFE".into(),
-            ));
         }
         if self.method == Method::SubsetOfData && self.subset_size < 2 {
             return Err(bad("subset_size", self.subset_size as f64, "must be >= 2"));

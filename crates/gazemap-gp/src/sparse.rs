@@ -15,12 +15,22 @@
 //! VFE bound: L_VFE = ln N(y | Hβ, s·C̃) − Σᵢ(1 − Qᵢᵢ)/(2λ)
 //! ```
 //!
-//! β is plugged in by GLS with C̃. With α = C̃⁻¹r, γ = B⁻¹R_mnΛ⁻¹r and w = K_m⁻¹R_mnα, the
-//! gradient is a contraction of ∂R_nm with G_nm and of ∂R_mm with G_mm, where
-//! G_nm = α wᵀ/s − Λ⁻¹R_nmB⁻¹ + diag(c) R_nm K_m⁻¹ and
+//! β is plugged in by GLS with C̃, or marginalized (then −½ ln|HᵀC̃⁻¹H| joins L and the
+//! exponent of s is n − p, as in [`crate::exact`]). With α = C̃⁻¹r, γ = B⁻¹R_mnΛ⁻¹r and
+//! w = K_m⁻¹R_mnα, the gradient is a contraction of ∂R_nm with G_nm and of ∂R_mm with G_mm,
+//! where G_nm = α wᵀ/s − Λ⁻¹R_nmB⁻¹ + diag(c) R_nm K_m⁻¹ and
 //! G_mm = −wwᵀ/(2s) + ½(K_m⁻¹ − B⁻¹) − ½ Σᵢ cᵢ WᵢWᵢᵀ (Wᵢ = K_m⁻¹R_mn,ᵢ),
 //! with cᵢ = 1/λ for VFE (from the trace term) and cᵢ = dᵢ − αᵢ²/s for FITC
-//! (dᵢ = (C̃⁻¹)ᵢᵢ, from ∂Λᵢ = −∂Qᵢᵢ). Kernels must have unit diagonal (all built-ins do).
+//! (dᵢ = (C̃⁻¹)ᵢᵢ, from ∂Λᵢ = −∂Qᵢᵢ). Marginal β adds the same terms for each column tₖ of
+//! T = C̃⁻¹H L_A⁻ᵀ (L_A L_Aᵀ = HᵀC̃⁻¹H) with weight 1 instead of 1/s. The 1/s part and the rest
+//! are contracted separately, so one pass gives ∂L/∂θ = A/s + B for every s (σf² profiled).
+//! Kernels must have unit diagonal (all built-ins do).
+//!
+//! **Round-off.** q = rᵀC̃⁻¹r is re-evaluated in the backward pass as
+//! min_u ‖r − R_nm u‖²_Λ⁻¹ + uᵀK_m u at u = γ: stationary in γ, so the errors of γ (B is often
+//! ill-conditioned) enter only to second order; the Woodbury difference S − ΞᵀΞ cancels two
+//! numbers ~50× larger than q and made the objective noisy at 1e-8 relative, which stalled line
+//! searches. tr(K_m⁻¹Φ) comes from the triangular solves, not from an explicit inverse.
 
 use faer::linalg::matmul::triangular::BlockStructure;
 use faer::{Accum, Par};
@@ -30,8 +40,10 @@ use rayon::prelude::*;
 
 use crate::data::TrainingData;
 use crate::error::{GpError, Result};
-use crate::exact::{CoreEval, GradAt};
-use crate::fit::{choose_hyperparameters, finish_report, make_kernel};
+use crate::exact::CoreEval;
+use crate::fit::{
+    Chosen, Evaluator, choose_hyperparameters, finish_report, make_kernel, warm_start_subset,
+};
 use crate::kernel::{AnyKernel, Kernel};
 use crate::linalg::{self, Rows, view, view_mut};
 use crate::model::{GpModel, Predictor};
@@ -119,6 +131,8 @@ pub(crate) struct SparseProblem<'a> {
     pub p: usize,
     pub z: Rows<'a>,
     pub fitc: bool,
+    /// Plug-in or marginal β (marginal only matters with a basis).
+    pub beta_mode: BetaMode,
 }
 
 /// m×m column-major symmetric inverse from a factor.
@@ -163,6 +177,8 @@ pub(crate) struct SparseFactors {
     l_m: Vec<f64>,
     l_b: Vec<f64>,
     gamma: Vec<f64>,
+    /// (G m×p, L_A p×p) for marginal β.
+    marginal: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// Forward statistics of one chunk.
@@ -314,7 +330,7 @@ impl SparseProblem<'_> {
         &self,
         kernel: &K,
         lambda: f64,
-        grad: GradAt,
+        grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<SparseFactors>)> {
         let n = self.n();
@@ -340,6 +356,9 @@ impl SparseProblem<'_> {
             }
         }
         linalg::solve_lower(&l_m, m, &mut bh_t, m, Par::Seq);
+        // tr(K_m⁻¹Φ) = tr(L_m⁻¹ΦL_m⁻ᵀ), from the triangular solves rather than an explicit
+        // inverse of the (often ill-conditioned) K_m.
+        let tr_km_phi: f64 = (0..m).map(|i| bh_t[i * m + i]).sum();
         for i in 0..m {
             bh_t[i * m + i] += 1.0;
         }
@@ -359,15 +378,16 @@ impl SparseProblem<'_> {
         let mut mm = fw.s.clone();
         gemm(&mut mm, Accum::Add, &xi, m, q, true, &xi, m, q, false, -1.0);
         let at = |i: usize, j: usize| mm[j * q + i];
-        let (beta, half_logdet_a) = if p > 0 {
+        let (beta, l_a, half_logdet_a) = if p > 0 {
             let a0: Vec<f64> = (0..p * p).map(|k| at(k % p, k / p)).collect();
             let a = linalg::cholesky_basis(&a0, p)?;
             let mut beta: Vec<f64> = (0..p).map(|k| at(k, p)).collect();
             linalg::solve_lower(&a, p, &mut beta, 1, Par::Seq);
             linalg::solve_lower_t(&a, p, &mut beta, 1, Par::Seq);
-            (beta, linalg::half_logdet(&a, p))
+            let hld = linalg::half_logdet(&a, p);
+            (beta, a, hld)
         } else {
-            (Vec::new(), 0.0)
+            (Vec::new(), Vec::new(), 0.0)
         };
         let qv = at(p, p) - (0..p).map(|k| beta[k] * at(k, p)).sum::<f64>();
         let half_logdet_c = linalg::half_logdet(&l_b, m) + 0.5 * fw.sum_log_lambda;
@@ -385,18 +405,47 @@ impl SparseProblem<'_> {
         let penalty = if self.fitc {
             0.0
         } else {
-            let tr: f64 = km_inv.iter().zip(&fw.phi).map(|(a, b)| a * b).sum();
-            (n as f64 - lambda * tr) / (2.0 * lambda)
+            (n as f64 - lambda * tr_km_phi) / (2.0 * lambda)
         };
         if !qv.is_finite() || !half_logdet_c.is_finite() || qv <= 0.0 {
             return Err(GpError::NonFiniteObjective {
                 theta: kernel.log_params(),
             });
         }
+        // Marginal β: Γ_H = B⁻¹Ψ_H and M₁ = R_mnC̃⁻¹H = Ψ_H − ΦΓ_H (m×p).
+        let marginal = self.beta_mode == BetaMode::Marginal && p > 0;
+        let (gamma_h, m1) = if marginal {
+            let mut gh = fw.psi[..p * m].to_vec();
+            linalg::solve_lower(&l_m, m, &mut gh, p, Par::Seq);
+            linalg::solve_lower(&l_b, m, &mut gh, p, Par::Seq);
+            linalg::solve_lower_t(&l_b, m, &mut gh, p, Par::Seq);
+            linalg::solve_lower_t(&l_m, m, &mut gh, p, Par::Seq);
+            let mut m1 = fw.psi[..p * m].to_vec();
+            gemm(
+                &mut m1,
+                Accum::Add,
+                &fw.phi,
+                m,
+                m,
+                false,
+                &gh,
+                m,
+                p,
+                false,
+                -1.0,
+            );
+            (gh, m1)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         let mut core = CoreEval {
             n,
             p,
-            beta_mode: BetaMode::Plugin,
+            beta_mode: if marginal {
+                BetaMode::Marginal
+            } else {
+                BetaMode::Plugin
+            },
             q: qv,
             half_logdet_c,
             half_logdet_a,
@@ -406,42 +455,84 @@ impl SparseProblem<'_> {
             grad_b: Vec::new(),
             penalty,
             grad_penalty: Vec::new(),
-            grad_combined: None,
             factors: None,
         };
-        let s = match grad {
-            GradAt::None => None,
-            GradAt::Profiled => Some(core.s_opt()),
-            GradAt::S(s) => Some(s),
-        };
-        if let Some(s) = s {
-            let g = self.gradient(
-                kernel, lambda, s, &l_m, &l_b, &km_inv, &fw, &core.beta, &gamma, &psi_r, penalty,
+        if grad {
+            let g = self.gradient(&Backward {
+                kernel,
+                lambda,
+                l_m: &l_m,
+                l_b: &l_b,
+                km_inv: &km_inv,
+                fw: &fw,
+                beta: &core.beta,
+                gamma: &gamma,
+                psi_r: &psi_r,
+                penalty,
+                marginal: marginal.then_some((&gamma_h[..], &m1[..], &l_a[..])),
+            });
+            // ∂L/∂θ = A/s + B, stored as ½(a/s − b) with a = 2A, b = −2B.
+            core.grad_a = g.a.iter().map(|v| 2.0 * v).collect();
+            core.grad_b = g.b.iter().map(|v| -2.0 * v).collect();
+            // q = rᵀC̃⁻¹r = min_u ‖r − R_nm u‖²_Λ⁻¹ + uᵀK_m u, attained at u = γ: evaluated there,
+            // errors in γ (from the ill-conditioned B) enter only to second order, unlike the
+            // Woodbury difference S − ΞᵀΞ of two large numbers.
+            let mut lt_gamma = gamma.clone();
+            gemm(
+                &mut lt_gamma,
+                Accum::Replace,
+                &l_m,
+                m,
+                m,
+                true,
+                &gamma,
+                m,
+                1,
+                false,
+                1.0,
             );
-            core.grad_combined = Some((s, g));
+            let q_stationary = g.sum_lam_alpha2 + linalg::dot(&lt_gamma, &lt_gamma);
+            if q_stationary.is_finite() && q_stationary > 0.0 {
+                core.q = q_stationary;
+            }
         }
-        let fac = factors.then_some(SparseFactors { l_m, l_b, gamma });
+        let fac = factors.then(|| SparseFactors {
+            marginal: marginal.then(|| {
+                // G = L_m⁻¹ R_mn C̃⁻¹ H, so that h* − HᵀC̃⁻¹Q_n* = h* − Gᵀ L_m⁻¹ρ*.
+                let mut g = m1.clone();
+                linalg::solve_lower(&l_m, m, &mut g, p, Par::Seq);
+                (g, l_a.clone())
+            }),
+            l_m,
+            l_b,
+            gamma,
+        });
         Ok((core, fac))
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn gradient<K: Kernel>(
-        &self,
-        kernel: &K,
-        lambda: f64,
-        s: f64,
-        l_m: &[f64],
-        l_b: &[f64],
-        km_inv: &[f64],
-        fw: &Forward,
-        beta: &[f64],
-        gamma: &[f64],
-        psi_r: &[f64],
-        penalty: f64,
-    ) -> Vec<f64> {
+    /// The gradient of L = −q/(2s) − … − P as ∂L/∂θ = A/s + B over (η…, ln λ), and
+    /// Σ Λᵢαᵢ² (see [`SparseProblem::eval`]). Each "½uᵀ∂C̃u" term (u = α with weight 1/s; for
+    /// marginal β the columns tₖ of T = C̃⁻¹H L_A⁻ᵀ with weight 1, from −½ ln|HᵀC̃⁻¹H|)
+    /// contributes u wᵤᵀ to G_nm and −wᵤwᵤᵀ/2 to G_mm (wᵤ = K_m⁻¹R_mn u), and for FITC −uᵢ² to cᵢ.
+    fn gradient<K: Kernel>(&self, bw: &Backward<'_, K>) -> Gradient {
+        let Backward {
+            kernel,
+            lambda,
+            l_m,
+            l_b,
+            km_inv,
+            fw,
+            beta,
+            gamma,
+            psi_r,
+            penalty,
+            marginal,
+        } = *bw;
         let n = self.n();
         let m = self.m();
+        let p = self.p;
         let np = kernel.n_params();
+        let pm = if marginal.is_some() { p } else { 0 };
         // B⁻¹ = L_m⁻ᵀ B̂⁻¹ L_m⁻¹
         let mut b_inv = inv(l_b, m);
         linalg::solve_lower_t(l_m, m, &mut b_inv, m, Par::Seq);
@@ -482,6 +573,25 @@ impl SparseProblem<'_> {
             false,
             1.0,
         );
+        // W_T = K_m⁻¹ M₁ L_A⁻ᵀ (m×p), the wᵤ of the columns of T.
+        let w_t = marginal.map(|(_, m1, l_a)| {
+            let mut wt = vec![0.0; m * p];
+            gemm(
+                &mut wt,
+                Accum::Replace,
+                km_inv,
+                m,
+                m,
+                false,
+                m1,
+                m,
+                p,
+                false,
+                1.0,
+            );
+            right_solve_lower_t(l_a, p, &mut wt, m);
+            wt
+        });
         // VFE: G_nm = α wᵀ/s + R_blk T with T = (K_m⁻¹ − B⁻¹)/λ.
         let t_vfe: Vec<f64> = km_inv
             .iter()
@@ -490,39 +600,52 @@ impl SparseProblem<'_> {
             .collect();
 
         struct Back {
-            grad: Vec<f64>,
+            a: Vec<f64>,
+            b: Vec<f64>,
             sum_alpha2: f64,
+            sum_lam_alpha2: f64,
+            sum_t2: f64,
             sum_d: f64,
-            /// Σ cᵢ WᵢWᵢᵀ (FITC only).
-            wcw: Vec<f64>,
+            /// Σ cᵢ WᵢWᵢᵀ split into its 1/s part and the rest (FITC only).
+            wcw_a: Vec<f64>,
+            wcw_b: Vec<f64>,
         }
         let parts: Vec<Back> = self
             .chunks()
             .into_par_iter()
             .map(|(lo, hi)| {
+                let fitc_mm = if self.fitc { m * m } else { 0 };
                 let mut bk = Back {
-                    grad: vec![0.0; np],
+                    a: vec![0.0; np],
+                    b: vec![0.0; np],
                     sum_alpha2: 0.0,
+                    sum_lam_alpha2: 0.0,
+                    sum_t2: 0.0,
                     sum_d: 0.0,
-                    wcw: if self.fitc {
-                        vec![0.0; m * m]
-                    } else {
-                        Vec::new()
-                    },
+                    wcw_a: vec![0.0; fitc_mm],
+                    wcw_b: vec![0.0; fitc_mm],
                 };
                 let mut r = vec![0.0; BLOCK * m];
                 let mut dr = vec![0.0; BLOCK * m * np];
-                let mut gnm = vec![0.0; BLOCK * m];
+                let mut ga = vec![0.0; BLOCK * m];
+                let mut gb = vec![0.0; BLOCK * m];
                 let mut wb = vec![0.0; BLOCK * m];
+                let mut cw = vec![0.0; BLOCK * m];
                 let mut lam = vec![0.0; BLOCK];
                 let mut alpha = vec![0.0; BLOCK];
-                let mut c = vec![0.0; BLOCK];
+                let mut rg = vec![0.0; BLOCK];
+                let mut tt = vec![0.0; BLOCK * pm];
                 let mut gk = vec![0.0; np];
                 let mut start = lo;
                 while start < hi {
                     let b = BLOCK.min(hi - start);
-                    let (r, gnm, wb) = (&mut r[..b * m], &mut gnm[..b * m], &mut wb[..b * m]);
-                    let dr = &mut dr[..b * m * np];
+                    let (r, ga, gb, wb) = (
+                        &mut r[..b * m],
+                        &mut ga[..b * m],
+                        &mut gb[..b * m],
+                        &mut wb[..b * m],
+                    );
+                    let (dr, tt, rg) = (&mut dr[..b * m * np], &mut tt[..b * pm], &mut rg[..b]);
                     self.block_corr(kernel, start, b, r);
                     for j in 0..m {
                         let zj = self.z.row(j);
@@ -536,20 +659,7 @@ impl SparseProblem<'_> {
                     }
                     self.block_lambda(lambda, l_m, r, b, &mut lam[..b]);
                     // α_i = (r_i − R_i γ)/Λ_i
-                    let mut rg = vec![0.0; b];
-                    gemm(
-                        &mut rg,
-                        Accum::Replace,
-                        r,
-                        b,
-                        m,
-                        false,
-                        gamma,
-                        m,
-                        1,
-                        false,
-                        1.0,
-                    );
+                    gemm(rg, Accum::Replace, r, b, m, false, gamma, m, 1, false, 1.0);
                     for i in 0..b {
                         let row = start + i;
                         let mut res = self.y[row];
@@ -558,96 +668,97 @@ impl SparseProblem<'_> {
                         }
                         alpha[i] = (res - rg[i]) / lam[i];
                         bk.sum_alpha2 += alpha[i] * alpha[i];
+                        bk.sum_lam_alpha2 += lam[i] * alpha[i] * alpha[i];
+                    }
+                    // T rows: tᵢ = L_A⁻¹ (C̃⁻¹H)ᵢᵀ, (C̃⁻¹H)ᵢ = (hᵢ − RᵢΓ_H)/Λᵢ.
+                    if let Some((gamma_h, _, l_a)) = marginal {
+                        for k in 0..p {
+                            for i in 0..b {
+                                tt[k * b + i] = self.h[k * n + start + i];
+                            }
+                        }
+                        gemm(tt, Accum::Add, r, b, m, false, gamma_h, m, p, false, -1.0);
+                        for k in 0..p {
+                            for i in 0..b {
+                                tt[k * b + i] /= lam[i];
+                            }
+                        }
+                        right_solve_lower_t(l_a, p, tt, b);
+                        bk.sum_t2 += linalg::dot(tt, tt);
+                    }
+                    for j in 0..m {
+                        for i in 0..b {
+                            ga[j * b + i] = alpha[i] * w[j];
+                        }
                     }
                     if self.fitc {
-                        // RB = R B⁻¹ (into gnm), W = R K_m⁻¹ (into wb)
-                        gemm(
-                            gnm,
-                            Accum::Replace,
-                            r,
-                            b,
-                            m,
-                            false,
-                            &b_inv,
-                            m,
-                            m,
-                            false,
-                            1.0,
-                        );
+                        // RB = R B⁻¹ (into gb), W = R K_m⁻¹ (into wb)
+                        gemm(gb, Accum::Replace, r, b, m, false, &b_inv, m, m, false, 1.0);
                         gemm(wb, Accum::Replace, r, b, m, false, km_inv, m, m, false, 1.0);
+                        let mut ca = vec![0.0; b];
+                        let mut cb = vec![0.0; b];
                         for i in 0..b {
-                            let rbr: f64 = (0..m).map(|j| gnm[j * b + i] * r[j * b + i]).sum();
+                            let rbr: f64 = (0..m).map(|j| gb[j * b + i] * r[j * b + i]).sum();
                             let d = 1.0 / lam[i] - rbr / (lam[i] * lam[i]);
                             bk.sum_d += d;
-                            c[i] = d - alpha[i] * alpha[i] / s;
+                            let t2: f64 = (0..pm).map(|k| tt[k * b + i] * tt[k * b + i]).sum();
+                            ca[i] = -alpha[i] * alpha[i];
+                            cb[i] = d - t2;
                         }
                         for j in 0..m {
                             for i in 0..b {
-                                gnm[j * b + i] = alpha[i] * w[j] / s - gnm[j * b + i] / lam[i]
-                                    + c[i] * wb[j * b + i];
+                                let wij = wb[j * b + i];
+                                gb[j * b + i] = -gb[j * b + i] / lam[i] + cb[i] * wij;
+                                ga[j * b + i] += ca[i] * wij;
                             }
                         }
-                        // Σ cᵢ WᵢWᵢᵀ += Wᵀ diag(c) W
-                        let mut cw = wb.to_vec();
-                        for j in 0..m {
-                            for i in 0..b {
-                                cw[j * b + i] *= c[i];
+                        // Σ cᵢ WᵢWᵢᵀ += Wᵀ diag(c) W, for both parts of c
+                        for (c, acc) in [(&ca, &mut bk.wcw_a), (&cb, &mut bk.wcw_b)] {
+                            let cw = &mut cw[..b * m];
+                            for j in 0..m {
+                                for i in 0..b {
+                                    cw[j * b + i] = wb[j * b + i] * c[i];
+                                }
                             }
+                            gemm(acc, Accum::Add, wb, b, m, true, cw, b, m, false, 1.0);
                         }
-                        gemm(
-                            &mut bk.wcw,
-                            Accum::Add,
-                            wb,
-                            b,
-                            m,
-                            true,
-                            &cw,
-                            b,
-                            m,
-                            false,
-                            1.0,
-                        );
                     } else {
-                        gemm(
-                            gnm,
-                            Accum::Replace,
-                            r,
-                            b,
-                            m,
-                            false,
-                            &t_vfe,
-                            m,
-                            m,
-                            false,
-                            1.0,
-                        );
-                        for j in 0..m {
-                            for i in 0..b {
-                                gnm[j * b + i] += alpha[i] * w[j] / s;
-                            }
-                        }
+                        gemm(gb, Accum::Replace, r, b, m, false, &t_vfe, m, m, false, 1.0);
+                    }
+                    if let Some(wt) = &w_t {
+                        // Σₖ tₖ wₖᵀ
+                        gemm(gb, Accum::Add, tt, b, p, false, wt, m, p, true, 1.0);
                     }
                     for k in 0..np {
-                        bk.grad[k] += linalg::dot(gnm, &dr[k * m * b..(k + 1) * m * b]);
+                        let drk = &dr[k * m * b..(k + 1) * m * b];
+                        bk.a[k] += linalg::dot(ga, drk);
+                        bk.b[k] += linalg::dot(gb, drk);
                     }
                     start += b;
                 }
                 bk
             })
             .collect();
-        let mut grad = vec![0.0; np + 1];
-        let mut sum_alpha2 = 0.0;
-        let mut sum_d = 0.0;
-        let mut wcw = vec![0.0; m * m];
+        let mut a = vec![0.0; np + 1];
+        let mut bsum = vec![0.0; np + 1];
+        let (mut sum_alpha2, mut sum_lam_alpha2, mut sum_t2, mut sum_d) = (0.0, 0.0, 0.0, 0.0);
+        let mut wcw_a = vec![0.0; m * m];
+        let mut wcw_b = vec![0.0; m * m];
         for bk in parts {
-            for (g, b) in grad.iter_mut().zip(&bk.grad) {
-                *g += b;
+            for k in 0..np {
+                a[k] += bk.a[k];
+                bsum[k] += bk.b[k];
             }
             sum_alpha2 += bk.sum_alpha2;
+            sum_lam_alpha2 += bk.sum_lam_alpha2;
+            sum_t2 += bk.sum_t2;
             sum_d += bk.sum_d;
             if self.fitc {
-                for (a, b) in wcw.iter_mut().zip(&bk.wcw) {
-                    *a += b;
+                for (x, y) in wcw_a.iter_mut().zip(&bk.wcw_a) {
+                    *x += y;
+                }
+                for (x, y) in wcw_b.iter_mut().zip(&bk.wcw_b) {
+                    *x += y;
                 }
             }
         }
@@ -668,7 +779,7 @@ impl SparseProblem<'_> {
                 1.0,
             );
             gemm(
-                &mut wcw,
+                &mut wcw_b,
                 Accum::Replace,
                 km_inv,
                 m,
@@ -686,21 +797,80 @@ impl SparseProblem<'_> {
             let tr_b_km: f64 = b_inv.iter().zip(&km).map(|(a, b)| a * b).sum();
             sum_d = (n as f64 - m as f64 + tr_b_km) / lambda;
         }
-        // G_mm = −wwᵀ/(2s) + ½(K_m⁻¹ − B⁻¹) − ½ Σ cᵢ WᵢWᵢᵀ, contracted with ∂R_mm.
+        // G_mm (1/s part) = −wwᵀ/2 − ½ Σ cᵃᵢ WᵢWᵢᵀ;
+        // G_mm (rest) = ½(K_m⁻¹ − B⁻¹) − ½ Σ cᵇᵢ WᵢWᵢᵀ − ½ W_T W_Tᵀ; contracted with ∂R_mm.
+        let mut wtw = vec![0.0; m * m];
+        if let Some(wt) = &w_t {
+            gemm(
+                &mut wtw,
+                Accum::Replace,
+                wt,
+                m,
+                p,
+                false,
+                wt,
+                m,
+                p,
+                true,
+                1.0,
+            );
+        }
         let mut gk = vec![0.0; np];
         for j in 0..m {
             for i in 0..m {
-                let g = -w[i] * w[j] / (2.0 * s) + 0.5 * (km_inv[j * m + i] - b_inv[j * m + i])
-                    - 0.5 * wcw[j * m + i];
+                let ij = j * m + i;
+                let g_a = -0.5 * w[i] * w[j] - 0.5 * wcw_a[ij];
+                let g_b = 0.5 * (km_inv[ij] - b_inv[ij]) - 0.5 * wcw_b[ij] - 0.5 * wtw[ij];
                 kernel.eval_grad(self.z.row(i), self.z.row(j), &mut gk);
                 for k in 0..np {
-                    grad[k] += g * gk[k];
+                    a[k] += g_a * gk[k];
+                    bsum[k] += g_b * gk[k];
                 }
             }
         }
-        grad[np] = 0.5 * lambda * (sum_alpha2 / s - sum_d) + penalty;
-        grad
+        a[np] = 0.5 * lambda * sum_alpha2;
+        bsum[np] = 0.5 * lambda * (sum_t2 - sum_d) + penalty;
+        Gradient {
+            a,
+            b: bsum,
+            sum_lam_alpha2,
+        }
     }
+}
+
+/// What the backward pass needs from the forward pass and the small solves.
+struct Backward<'a, K> {
+    kernel: &'a K,
+    lambda: f64,
+    l_m: &'a [f64],
+    l_b: &'a [f64],
+    km_inv: &'a [f64],
+    fw: &'a Forward,
+    beta: &'a [f64],
+    gamma: &'a [f64],
+    psi_r: &'a [f64],
+    penalty: f64,
+    /// Marginal β: (Γ_H, M₁, L_A).
+    marginal: Option<(&'a [f64], &'a [f64], &'a [f64])>,
+}
+
+/// ∂L/∂θ = a/s + b over (η…, ln λ), and Σ Λᵢαᵢ².
+struct Gradient {
+    a: Vec<f64>,
+    b: Vec<f64>,
+    sum_lam_alpha2: f64,
+}
+
+/// X ← X L⁻ᵀ for an r×p column-major X and a p×p lower factor L (i.e. L Xᵀ ← Xᵀ solved).
+fn right_solve_lower_t(l: &[f64], p: usize, x: &mut [f64], r: usize) {
+    if p == 0 || r == 0 {
+        return;
+    }
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+        view(l, p, p),
+        view_mut(x, r, p).transpose_mut(),
+        Par::Seq,
+    );
 }
 
 /// The inducing points for `params` on `data` (row-major).
@@ -727,13 +897,12 @@ pub(crate) fn inducing_points(params: &GpParams, data: &TrainingData) -> Result<
     }
 }
 
-/// Likelihood pieces at (kernel, λ) with the gradient at s (for `log_marginal_likelihood`).
+/// Likelihood pieces at (kernel, λ) with the gradient (for `log_marginal_likelihood`).
 pub(crate) fn evaluate_at(
     params: &GpParams,
     data: &TrainingData,
     kernel: &AnyKernel,
     lambda: f64,
-    s: f64,
 ) -> Result<CoreEval> {
     let (h, p) = data.design(params.basis)?;
     let z = inducing_points(params, data)?;
@@ -744,8 +913,9 @@ pub(crate) fn evaluate_at(
         p,
         z: Rows::new(&z, data.dim()),
         fitc: params.method == Method::Fitc,
+        beta_mode: params.beta,
     };
-    Ok(prob.eval(kernel, lambda, GradAt::S(s), false)?.0)
+    Ok(prob.eval(kernel, lambda, true, false)?.0)
 }
 
 /// Fits FITC or VFE.
@@ -764,16 +934,51 @@ pub(crate) fn fit_sparse(
         p,
         z: Rows::new(&z, data.dim()),
         fitc: params.method == Method::Fitc,
+        beta_mode: params.beta,
     };
-    let eval = |k: &AnyKernel, lam: f64, g: GradAt| prob.eval(k, lam, g, false).map(|r| r.0);
-    let (hyper, mut report, bounds) = choose_hyperparameters(params, data, &eval, observer)?;
+    let eval = |k: &AnyKernel, lam: f64, g: bool| prob.eval(k, lam, g, false).map(|r| r.0);
+    // Warm start: the same inducing points, a subset of the rows.
+    let sub = warm_start_subset(params, data, Some(prob.m()));
+    let sub_design = sub.as_ref().map(|d| d.design(params.basis)).transpose()?;
+    let sub_prob = sub
+        .as_ref()
+        .zip(sub_design.as_ref())
+        .map(|(d, (h, _))| SparseProblem {
+            x: d.rows(),
+            y: d.y(),
+            h,
+            ..prob
+        });
+    let sub_eval = |k: &AnyKernel, lam: f64, g: bool| {
+        let pr = sub_prob.as_ref().expect("only called with a subset");
+        pr.eval(k, lam, g, false).map(|r| r.0)
+    };
+    let warm = sub.as_ref().map(|d| (&sub_eval as &Evaluator<'_>, d.n()));
+    let Chosen {
+        hyper,
+        mut report,
+        bounds,
+        core: searched,
+    } = choose_hyperparameters(params, data, &eval, warm, observer)?;
     observer.on_event(&FitEvent::Stage("final factorization"));
     let kernel = make_kernel(params, &hyper, data.dim())?;
     let s = hyper.sigma_f * hyper.sigma_f;
     let lambda = hyper.sigma_n * hyper.sigma_n / s;
-    let (core, fac) = prob.eval(&kernel, lambda, GradAt::S(s), true)?;
-    finish_report(&mut report, &core, &hyper, bounds.as_ref());
-    let SparseFactors { l_m, l_b, gamma } = fac.expect("factors were requested");
+    // The gradient at the optimum is known from the search; only the factors are new.
+    let (core, fac) = prob.eval(&kernel, lambda, searched.is_none(), true)?;
+    finish_report(
+        &mut report,
+        searched.as_ref().unwrap_or(&core),
+        &hyper,
+        bounds.as_ref(),
+    );
+    report.jitter = core.jitter;
+    let SparseFactors {
+        l_m,
+        l_b,
+        gamma,
+        marginal,
+    } = fac.expect("factors were requested");
     let predictor = Predictor {
         kernel,
         centers: z,
@@ -785,11 +990,11 @@ pub(crate) fn fit_sparse(
         beta: core.beta.clone(),
         l: l_m,
         l_b: Some(l_b),
-        marginal: None,
+        marginal,
     };
     Ok(GpModel {
         method: params.method,
-        beta_mode: BetaMode::Plugin,
+        beta_mode: core.beta_mode,
         lml: report.log_marginal_likelihood,
         hyper,
         n_train: data.n(),

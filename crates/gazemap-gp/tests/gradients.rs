@@ -125,18 +125,23 @@ fn sparse_gradients_match_finite_differences() {
             KernelKind::ArdSquaredExponential,
             KernelKind::Matern52,
         ] {
-            for basis in [Basis::None, Basis::Linear] {
+            for (basis, beta) in [
+                (Basis::None, BetaMode::Plugin),
+                (Basis::Linear, BetaMode::Plugin),
+                (Basis::Linear, BetaMode::Marginal),
+            ] {
                 let params = GpParams::new()
                     .method(method)
                     .kernel(kernel)
                     .basis(basis)
+                    .beta(beta)
                     .inducing(Inducing::KMeans(12))
                     .seed(3);
                 check_fd(
                     params,
                     &data,
                     &hyper(kernel, 3),
-                    &format!("{method:?} {kernel:?} {basis:?}"),
+                    &format!("{method:?} {kernel:?} {basis:?} {beta:?}"),
                 );
             }
         }

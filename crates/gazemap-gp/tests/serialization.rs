@@ -45,6 +45,12 @@ fn models() -> Vec<GpModel> {
             Basis::Linear,
             BetaMode::Plugin,
         ),
+        (
+            Method::Vfe,
+            KernelKind::SquaredExponential,
+            Basis::Linear,
+            BetaMode::Marginal,
+        ),
     ] {
         let m = GpParams::new()
             .method(method)
@@ -123,7 +129,7 @@ fn wrong_format_version_and_garbage_are_errors() {
         e,
         GpError::FormatVersion {
             found: 99,
-            supported: 1
+            supported: gazemap_gp::FORMAT_VERSION
         }
     );
     assert!(matches!(

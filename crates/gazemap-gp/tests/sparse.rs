@@ -1,7 +1,7 @@
 //! Sparse methods against the exact GP: the VFE bound lies below the exact LML, FITC and VFE
 //! with the training points as inducing points reproduce the exact GP, and subset of data fits.
 
-use gazemap_gp::{ActiveSet, Basis, GpParams, Hyperparameters, Inducing, Method};
+use gazemap_gp::{ActiveSet, Basis, BetaMode, GpParams, Hyperparameters, Inducing, Method};
 
 use crate::util::{assert_close, faer_mat, synthetic};
 
@@ -34,12 +34,21 @@ fn vfe_bound_is_below_exact_lml() {
 
 #[test]
 fn inducing_points_at_training_points_reproduce_exact() {
+    for beta in [BetaMode::Plugin, BetaMode::Marginal] {
+        at_training_points_reproduce_exact(beta);
+    }
+}
+
+/// With Z = X, Q = K: FITC and VFE are the exact GP (value, gradient, mean, variance), for
+/// either β mode (marginal β adds the same basis term and the same variance term).
+fn at_training_points_reproduce_exact(beta: BetaMode) {
     let data = synthetic(25, 3, 0.1, 32);
     let h = Hyperparameters::new(0.9, 1.3, 0.2);
     let test = synthetic(10, 3, 0.1, 33);
     let xt = faer_mat(test.x_rows(), 3);
     let exact_p = GpParams::new()
         .basis(Basis::Linear)
+        .beta(beta)
         .fixed(h.clone())
         .check()
         .unwrap();
@@ -49,20 +58,21 @@ fn inducing_points_at_training_points_reproduce_exact() {
         let p = GpParams::new()
             .method(method)
             .basis(Basis::Linear)
+            .beta(beta)
             .inducing(Inducing::Given(data.x_rows().to_vec()))
             .fixed(h.clone())
             .check()
             .unwrap();
         let ev = p.log_marginal_likelihood(&data, &h).unwrap();
         assert_close(
-            &format!("{method:?} lml"),
+            &format!("{method:?} {beta:?} lml"),
             &[ev.value],
             &[exact.value],
             1e-7,
             0.0,
         );
         assert_close(
-            &format!("{method:?} grad"),
+            &format!("{method:?} {beta:?} grad"),
             &ev.gradient,
             &exact.gradient,
             1e-6,
@@ -70,14 +80,14 @@ fn inducing_points_at_training_points_reproduce_exact() {
         );
         let pred = p.fit(&data).unwrap().predict(xt.as_ref()).unwrap();
         assert_close(
-            &format!("{method:?} mean"),
+            &format!("{method:?} {beta:?} mean"),
             &pred.mean,
             &exact_pred.mean,
             1e-7,
             1e-8,
         );
         assert_close(
-            &format!("{method:?} var"),
+            &format!("{method:?} {beta:?} var"),
             &pred.var,
             &exact_pred.var,
             1e-6,

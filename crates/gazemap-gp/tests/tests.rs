@@ -8,3 +8,4 @@ mod observer;
 mod reference;
 mod serialization;
 mod sparse;
+mod warm;
