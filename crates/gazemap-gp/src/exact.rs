@@ -19,7 +19,7 @@
 use rayon::prelude::*;
 
 use crate::error::{GpError, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Cols, Kernel, to_columns};
 use crate::linalg::{self, Rows};
 use crate::params::BetaMode;
 
@@ -237,23 +237,29 @@ impl ExactProblem<'_> {
             );
         }
         let np = kernel.n_params();
+        let xt = to_columns(self.x.data, self.x.dim);
+        let xc = Cols::new(&xt, self.x.dim);
         // Per-column partial sums, then a sequential total: deterministic regardless of threads.
         let parts: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
             .map(|j| {
+                let len = n - j;
                 let mut acc = vec![0.0; 2 * np];
-                let mut gk = vec![0.0; np];
-                let xj = self.x.row(j);
-                let pcol = &pm[j * n..(j + 1) * n];
-                for i in j..n {
-                    kernel.eval_grad(self.x.row(i), xj, &mut gk);
-                    let wgt = if i == j { 1.0 } else { 2.0 };
-                    let aa = wgt * alpha[i] * alpha[j];
-                    let pp = wgt * pcol[i];
-                    for k in 0..np {
-                        acc[k] += aa * gk[k];
-                        acc[np + k] += pp * gk[k];
+                let mut val = vec![0.0; len];
+                let mut grad = vec![0.0; np * len];
+                kernel.corr_grad_column(xc.range(j, len), self.x.row(j), &mut val, &mut grad);
+                let pcol = &pm[j * n + j..(j + 1) * n];
+                let aj = alpha[j];
+                for k in 0..np {
+                    let gk = &grad[k * len..(k + 1) * len];
+                    // the diagonal once, the strict lower triangle twice (symmetry)
+                    let (mut sa, mut sp) = (0.0, 0.0);
+                    for ((g, a), p) in gk.iter().zip(&alpha[j..]).zip(pcol).skip(1) {
+                        sa += g * a;
+                        sp += g * p;
                     }
+                    acc[k] = gk[0] * aj * aj + 2.0 * aj * sa;
+                    acc[np + k] = gk[0] * pcol[0] + 2.0 * sp;
                 }
                 acc
             })

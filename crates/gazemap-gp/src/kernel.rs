@@ -35,6 +35,32 @@ pub trait Kernel: Clone + Send + Sync {
         let _ = value;
         self.eval_grad(a, b, grad);
     }
+    /// `out[i] = ρ(xᵢ, c)` for every point of `x` (`out.len() ≥ x.len()`). The built-ins
+    /// override it with a vectorized form; the default loops over [`Kernel::eval`].
+    fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        let mut p = vec![0.0; x.dim];
+        for (i, o) in out[..x.len()].iter_mut().enumerate() {
+            for (k, pk) in p.iter_mut().enumerate() {
+                *pk = x.coord(k)[i];
+            }
+            *o = self.eval(&p, c);
+        }
+    }
+    /// [`Kernel::corr_column`] plus ∂ρ/∂ηⱼ into `grad[j·len + i]` (len = `x.len()`).
+    fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        let (len, np) = (x.len(), self.n_params());
+        let mut p = vec![0.0; x.dim];
+        let mut g = vec![0.0; np];
+        for i in 0..len {
+            for (k, pk) in p.iter_mut().enumerate() {
+                *pk = x.coord(k)[i];
+            }
+            out[i] = self.eval_grad(&p, c, &mut g);
+            for (j, gj) in g.iter().enumerate() {
+                grad[j * len + i] = *gj;
+            }
+        }
+    }
 }
 
 /// exp(−u) for u ≥ 0 (0 beyond u = 700, where exp(−u) < 1e-304), evaluated in Rust.
@@ -42,25 +68,23 @@ pub trait Kernel: Clone + Send + Sync {
 /// Why not `f64::exp`: profiling the sparse fits showed glibc's `exp` taking ~120 ns per call
 /// when interleaved with faer's AVX-512 matrix kernels (≈ 70% of the run time; the same call
 /// costs ~5 ns in isolation) — an SSE/AVX transition penalty. This version stays in the
-/// caller's instruction encoding: Cody–Waite reduction x = k·ln 2 + r, |r| ≤ ln 2 / 2, a
-/// degree-13 Taylor polynomial for e^r (truncation < 1e-17 relative; Estrin's scheme), and 2^k from the
-/// exponent bits. Accuracy: a few ulp (tested against `f64::exp`).
-#[inline]
+/// caller's instruction encoding and is branch-free, so that loops over it vectorize (see
+/// [`Cols`]): Cody–Waite reduction x = k·ln 2 + r, |r| ≤ ln 2 / 2 (k rounded to nearest by the
+/// 1.5·2⁵² shift), a degree-13 Taylor polynomial for e^r (truncation < 1e-17 relative;
+/// Estrin's scheme), and 2^k from the exponent bits. Accuracy: a few ulp (tested against
+/// `f64::exp`).
+#[inline(always)]
 pub(crate) fn exp_neg(u: f64) -> f64 {
-    if u.is_nan() {
-        return f64::NAN;
-    }
-    if u > 700.0 {
-        return 0.0;
-    }
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     // fdlibm's split of ln 2: LN2_HI has 11 trailing zero bits, so k·LN2_HI is exact.
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    let x = -u;
-    let t = x * LOG2E;
-    let k = (t - 0.5) as i64; // t ≤ 0: truncation of t − ½ rounds t to nearest
-    let kf = k as f64;
+    // Adding 1.5·2⁵² rounds to an integer held in the low mantissa bits.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    let x = -u.min(701.0);
+    let shifted = x * LOG2E + SHIFT;
+    let kf = shifted - SHIFT;
+    let k = (shifted.to_bits() as i64).wrapping_sub(SHIFT.to_bits() as i64);
     let r = (x - kf * LN2_HI) - kf * LN2_LO;
     // e^r = Σ_{j≤13} r^j/j!, by Estrin's scheme (pairs, then powers r², r⁴, r⁸): a short
     // dependency chain instead of Horner's 13 sequential steps.
@@ -96,7 +120,112 @@ pub(crate) fn exp_neg(u: f64) -> f64 {
     let lo = q0 + q1 * r4;
     let hi = q2 + p1213 * r4;
     let p = lo + hi * r8;
-    p * f64::from_bits(((k + 1023) as u64) << 52)
+    // k ≥ −1012 here, so 2^k is a normal number.
+    let v = p * f64::from_bits((k.wrapping_add(1023) as u64) << 52);
+    let v = if u > 700.0 { 0.0 } else { v };
+    if u.is_nan() { f64::NAN } else { v }
+}
+
+/// Points stored dimension-major — coordinate k of point i at `data[k·stride + start + i]`,
+/// for `len` points — the layout in which the block forms of the kernels
+/// ([`Kernel::corr_column`]) vectorize: their loops run over points, with SIMD dispatched at
+/// run time (AVX2/AVX-512 where the CPU has them, via `pulp`).
+#[derive(Debug, Clone, Copy)]
+pub struct Cols<'a> {
+    data: &'a [f64],
+    stride: usize,
+    start: usize,
+    len: usize,
+    dim: usize,
+}
+
+impl<'a> Cols<'a> {
+    /// A view of all points of a dimension-major buffer of `dim` coordinates.
+    pub fn new(data: &'a [f64], dim: usize) -> Self {
+        let stride = data.len().checked_div(dim).unwrap_or(0);
+        Self {
+            data,
+            stride,
+            start: 0,
+            len: stride,
+            dim,
+        }
+    }
+    /// Points `start..start + len` of this view.
+    pub fn range(self, start: usize, len: usize) -> Self {
+        assert!(start + len <= self.len, "point range out of bounds");
+        Self {
+            start: self.start + start,
+            len,
+            ..self
+        }
+    }
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Coordinate k of the points.
+    #[inline(always)]
+    fn coord(&self, k: usize) -> &'a [f64] {
+        let o = k * self.stride + self.start;
+        &self.data[o..o + self.len]
+    }
+}
+
+/// Dimension-major copy of row-major points (`x.len() = n·dim`), for [`Cols::new`].
+pub fn to_columns(x: &[f64], dim: usize) -> Vec<f64> {
+    let n = x.len().checked_div(dim).unwrap_or(0);
+    let mut out = vec![0.0; x.len()];
+    for i in 0..n {
+        for k in 0..dim {
+            out[k * n + i] = x[i * dim + k];
+        }
+    }
+    out
+}
+
+/// `out[i] = Σₖ ((xₖᵢ − cₖ)·sₖ)²` with sₖ = `inv_l[k]` (or `inv_l[0]` for every k), and, with
+/// `per_dim`, each term into `per_dim[k·len + i]`. Runs inside a SIMD dispatch.
+#[inline(always)]
+fn sq_dist_into(
+    x: Cols<'_>,
+    c: &[f64],
+    inv_l: &[f64],
+    out: &mut [f64],
+    per_dim: Option<&mut [f64]>,
+) {
+    let len = x.len();
+    let out = &mut out[..len];
+    out.fill(0.0);
+    let il = |k: usize| if inv_l.len() == 1 { inv_l[0] } else { inv_l[k] };
+    match per_dim {
+        None => {
+            for (k, &ck) in c.iter().enumerate().take(x.dim) {
+                let s = il(k);
+                let ck = ck * s;
+                for (o, &xv) in out.iter_mut().zip(x.coord(k)) {
+                    let t = xv * s - ck;
+                    *o += t * t;
+                }
+            }
+        }
+        Some(pd) => {
+            for (k, &ck) in c.iter().enumerate().take(x.dim) {
+                let s = il(k);
+                let ck = ck * s;
+                let pk = &mut pd[k * len..(k + 1) * len];
+                for ((o, p), &xv) in out.iter_mut().zip(pk.iter_mut()).zip(x.coord(k)) {
+                    let t = xv * s - ck;
+                    *p = t * t;
+                    *o += t * t;
+                }
+            }
+        }
+    }
 }
 
 #[inline]
@@ -153,6 +282,27 @@ impl Kernel for SquaredExponential {
     #[inline]
     fn grad_from_value(&self, a: &[f64], b: &[f64], value: f64, grad: &mut [f64]) {
         grad[0] = 2.0 * sq_dist(a, b) * self.half_inv_l2 * value;
+    }
+    fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        let h = self.half_inv_l2;
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &[1.0], out, None);
+            for o in &mut out[..x.len()] {
+                *o = exp_neg(*o * h);
+            }
+        });
+    }
+    fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        let h = self.half_inv_l2;
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &[1.0], out, None);
+            for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
+                let u = *o * h;
+                let v = exp_neg(u);
+                *o = v;
+                *g = 2.0 * u * v;
+            }
+        });
     }
 }
 
@@ -225,6 +375,28 @@ impl Kernel for ArdSquaredExponential {
             grad[k] = t * t * value;
         }
     }
+    fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &self.inv_l, out, None);
+            for o in &mut out[..x.len()] {
+                *o = exp_neg(0.5 * *o);
+            }
+        });
+    }
+    fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        let len = x.len();
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &self.inv_l, out, Some(grad));
+            for o in &mut out[..len] {
+                *o = exp_neg(0.5 * *o);
+            }
+            for gk in grad[..self.inv_l.len() * len].chunks_exact_mut(len) {
+                for (g, v) in gk.iter_mut().zip(&out[..len]) {
+                    *g *= v;
+                }
+            }
+        });
+    }
 }
 
 /// Isotropic Matérn ν = 5/2, ρ = (1 + s + s²/3) e^(−s) with s = √5 |a − b| / ℓ; η = [log ℓ].
@@ -280,6 +452,28 @@ impl Kernel for Matern52 {
         // e^(−s) = ρ / (1 + s + s²/3)
         let e = value / (1.0 + s + s * s / 3.0);
         grad[0] = s * s * (1.0 + s) * e / 3.0;
+    }
+    fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        let q = self.sqrt5_inv_l;
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &[1.0], out, None);
+            for o in &mut out[..x.len()] {
+                let s = o.sqrt() * q;
+                *o = (1.0 + s + s * s / 3.0) * exp_neg(s);
+            }
+        });
+    }
+    fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        let q = self.sqrt5_inv_l;
+        pulp::Arch::new().dispatch(|| {
+            sq_dist_into(x, c, &[1.0], out, None);
+            for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
+                let s = o.sqrt() * q;
+                let e = exp_neg(s);
+                *g = s * s * (1.0 + s) * e / 3.0;
+                *o = (1.0 + s + s * s / 3.0) * e;
+            }
+        });
     }
 }
 
@@ -441,6 +635,20 @@ impl Kernel for AnyKernel {
             Self::Matern52(k) => k.grad_from_value(a, b, value, grad),
         }
     }
+    fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        match self {
+            Self::SquaredExponential(k) => k.corr_column(x, c, out),
+            Self::ArdSquaredExponential(k) => k.corr_column(x, c, out),
+            Self::Matern52(k) => k.corr_column(x, c, out),
+        }
+    }
+    fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        match self {
+            Self::SquaredExponential(k) => k.corr_grad_column(x, c, out, grad),
+            Self::ArdSquaredExponential(k) => k.corr_grad_column(x, c, out, grad),
+            Self::Matern52(k) => k.corr_grad_column(x, c, out, grad),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -510,6 +718,48 @@ mod tests {
             }
             // unit amplitude
             assert_eq!(k.eval(&a, &a), 1.0);
+        }
+    }
+
+    /// The vectorized column forms agree with the scalar `eval` / `eval_grad` (to a few ulp:
+    /// the order of the squared-distance sums and FMA contraction may differ), including a
+    /// sub-range of the points and far-apart points where ρ underflows to 0.
+    #[test]
+    fn column_forms_match_scalar_forms() {
+        let dim = 3;
+        let rows: Vec<f64> = (0..37 * dim)
+            .map(|i| ((i * 7919) % 101) as f64 / 25.0 - 2.0 + if i > 100 { 60.0 } else { 0.0 })
+            .collect();
+        let cols = to_columns(&rows, dim);
+        let x = Cols::new(&cols, dim).range(3, 31);
+        let c = [0.4, -0.9, 1.3];
+        for k in [
+            AnyKernel::new(KernelKind::SquaredExponential, &[0.8]).unwrap(),
+            AnyKernel::new(KernelKind::ArdSquaredExponential, &[0.5, 1.3, 2.0]).unwrap(),
+            AnyKernel::new(KernelKind::Matern52, &[1.7]).unwrap(),
+        ] {
+            let np = k.n_params();
+            let mut v = vec![0.0; 31];
+            let mut v2 = vec![0.0; 31];
+            let mut g = vec![0.0; 31 * np];
+            k.corr_column(x, &c, &mut v);
+            k.corr_grad_column(x, &c, &mut v2, &mut g);
+            let mut gs = vec![0.0; np];
+            for i in 0..31 {
+                let p = &rows[(3 + i) * dim..(4 + i) * dim];
+                let e = k.eval_grad(p, &c, &mut gs);
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs().max(1e-300);
+                assert!(
+                    close(v[i], e) && close(v2[i], e),
+                    "{:?} {i}: {} {} vs {e}",
+                    k.kind(),
+                    v[i],
+                    v2[i]
+                );
+                for j in 0..np {
+                    assert!(close(g[j * 31 + i], gs[j]), "{:?} grad {i} {j}", k.kind());
+                }
+            }
         }
     }
 }

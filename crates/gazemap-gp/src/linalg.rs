@@ -8,7 +8,7 @@ use faer::{MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use crate::error::{GpError, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Cols, Kernel, to_columns};
 
 /// Relative jitters tried in turn when a Cholesky factorization fails: 0, then 1e-10 … 1e-6
 /// times the mean diagonal. Bounded so that jitter never silently replaces the noise model.
@@ -53,11 +53,10 @@ pub(crate) fn view_mut(a: &mut [f64], nrows: usize, ncols: usize) -> MatMut<'_, 
 /// in parallel over columns. The upper triangle is left untouched.
 pub(crate) fn gram_lower<K: Kernel>(kernel: &K, x: Rows<'_>, out: &mut [f64]) {
     let n = x.len();
+    let xt = to_columns(x.data, x.dim);
+    let xc = Cols::new(&xt, x.dim);
     out.par_chunks_mut(n).enumerate().for_each(|(j, col)| {
-        let xj = x.row(j);
-        for (i, c) in col.iter_mut().enumerate().skip(j) {
-            *c = kernel.eval(x.row(i), xj);
-        }
+        kernel.corr_column(xc.range(j, n - j), x.row(j), &mut col[j..]);
     });
 }
 

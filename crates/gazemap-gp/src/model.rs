@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::Basis;
 use crate::error::{GpError, Result};
-use crate::kernel::{AnyKernel, Kernel, KernelKind};
+use crate::kernel::{AnyKernel, Cols, Kernel, KernelKind, to_columns};
 use crate::linalg::{self, Rows};
 use crate::optim::StopReason;
 use crate::params::{BetaMode, Hyperparameters, Method};
@@ -235,14 +235,12 @@ impl Predictor {
         let m = self.m();
         let p = self.p();
         let b = x.len();
-        let z = Rows::new(&self.centers, self.dim);
-        // ρ: m×b column-major (column t = ρ(Z, x_t)).
+        // ρ: m×b column-major (column t = ρ(Z, x_t)), vectorized over the centres.
+        let zc = to_columns(&self.centers, self.dim);
+        let zc = Cols::new(&zc, self.dim);
         let mut v = vec![0.0; m * b];
-        for t in 0..b {
-            let xt = x.row(t);
-            for (i, c) in v[t * m..(t + 1) * m].iter_mut().enumerate() {
-                *c = self.kernel.eval(z.row(i), xt);
-            }
+        for (t, col) in v.chunks_exact_mut(m).enumerate() {
+            self.kernel.corr_column(zc, x.row(t), col);
         }
         let (mean, var_latent) = out;
         let mut hrow = vec![0.0; p];

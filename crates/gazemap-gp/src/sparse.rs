@@ -44,7 +44,7 @@ use crate::exact::CoreEval;
 use crate::fit::{
     Chosen, Evaluator, choose_hyperparameters, finish_report, make_kernel, warm_start_subset,
 };
-use crate::kernel::{AnyKernel, Kernel};
+use crate::kernel::{AnyKernel, Cols, Kernel, to_columns};
 use crate::linalg::{self, Rows, view, view_mut};
 use crate::model::{GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver};
@@ -125,6 +125,8 @@ pub fn kmeans_pp(x: &[f64], dim: usize, m: usize, iters: usize, seed: u64) -> Ve
 /// A sparse problem: data, design, inducing points.
 pub(crate) struct SparseProblem<'a> {
     pub x: Rows<'a>,
+    /// The same points dimension-major (for the vectorized kernel columns).
+    pub xc: Cols<'a>,
     pub y: &'a [f64],
     /// n×p column-major.
     pub h: &'a [f64],
@@ -199,10 +201,29 @@ impl SparseProblem<'_> {
 
     /// R_blk (b×m, column-major) for rows `start..start+b`.
     fn block_corr<K: Kernel>(&self, kernel: &K, start: usize, b: usize, out: &mut [f64]) {
-        for j in 0..self.m() {
-            let zj = self.z.row(j);
-            for i in 0..b {
-                out[j * b + i] = kernel.eval(self.x.row(start + i), zj);
+        let xb = self.xc.range(start, b);
+        for (j, col) in out[..b * self.m()].chunks_exact_mut(b).enumerate() {
+            kernel.corr_column(xb, self.z.row(j), col);
+        }
+    }
+
+    /// R_blk and ∂R_blk/∂ηₖ (`dr[(k·m + j)·b + i]`) for rows `start..start+b`.
+    fn block_corr_grad<K: Kernel>(
+        &self,
+        kernel: &K,
+        start: usize,
+        b: usize,
+        out: &mut [f64],
+        dr: &mut [f64],
+        tmp: &mut [f64],
+    ) {
+        let m = self.m();
+        let np = kernel.n_params();
+        let xb = self.xc.range(start, b);
+        for (j, col) in out[..b * m].chunks_exact_mut(b).enumerate() {
+            kernel.corr_grad_column(xb, self.z.row(j), col, &mut tmp[..np * b]);
+            for k in 0..np {
+                dr[(k * m + j) * b..(k * m + j + 1) * b].copy_from_slice(&tmp[k * b..(k + 1) * b]);
             }
         }
     }
@@ -635,7 +656,7 @@ impl SparseProblem<'_> {
                 let mut alpha = vec![0.0; BLOCK];
                 let mut rg = vec![0.0; BLOCK];
                 let mut tt = vec![0.0; BLOCK * pm];
-                let mut gk = vec![0.0; np];
+                let mut gtmp = vec![0.0; BLOCK * np];
                 let mut start = lo;
                 while start < hi {
                     let b = BLOCK.min(hi - start);
@@ -646,17 +667,7 @@ impl SparseProblem<'_> {
                         &mut wb[..b * m],
                     );
                     let (dr, tt, rg) = (&mut dr[..b * m * np], &mut tt[..b * pm], &mut rg[..b]);
-                    self.block_corr(kernel, start, b, r);
-                    for j in 0..m {
-                        let zj = self.z.row(j);
-                        for i in 0..b {
-                            let xi = self.x.row(start + i);
-                            kernel.grad_from_value(xi, zj, r[j * b + i], &mut gk);
-                            for k in 0..np {
-                                dr[(k * m + j) * b + i] = gk[k];
-                            }
-                        }
-                    }
+                    self.block_corr_grad(kernel, start, b, r, dr, &mut gtmp);
                     self.block_lambda(lambda, l_m, r, b, &mut lam[..b]);
                     // α_i = (r_i − R_i γ)/Λ_i
                     gemm(rg, Accum::Replace, r, b, m, false, gamma, m, 1, false, 1.0);
@@ -906,8 +917,10 @@ pub(crate) fn evaluate_at(
 ) -> Result<CoreEval> {
     let (h, p) = data.design(params.basis)?;
     let z = inducing_points(params, data)?;
+    let xt = to_columns(data.x_rows(), data.dim());
     let prob = SparseProblem {
         x: data.rows(),
+        xc: Cols::new(&xt, data.dim()),
         y: data.y(),
         h: &h,
         p,
@@ -927,8 +940,10 @@ pub(crate) fn fit_sparse(
     let (h, p) = data.design(params.basis)?;
     observer.on_event(&FitEvent::Stage("inducing points"));
     let z = inducing_points(params, data)?;
+    let xt = to_columns(data.x_rows(), data.dim());
     let prob = SparseProblem {
         x: data.rows(),
+        xc: Cols::new(&xt, data.dim()),
         y: data.y(),
         h: &h,
         p,
@@ -940,11 +955,14 @@ pub(crate) fn fit_sparse(
     // Warm start: the same inducing points, a subset of the rows.
     let sub = warm_start_subset(params, data, Some(prob.m()));
     let sub_design = sub.as_ref().map(|d| d.design(params.basis)).transpose()?;
+    let sub_xt = sub.as_ref().map(|d| to_columns(d.x_rows(), d.dim()));
     let sub_prob = sub
         .as_ref()
         .zip(sub_design.as_ref())
-        .map(|(d, (h, _))| SparseProblem {
+        .zip(sub_xt.as_ref())
+        .map(|((d, (h, _)), xt)| SparseProblem {
             x: d.rows(),
+            xc: Cols::new(xt, d.dim()),
             y: d.y(),
             h,
             ..prob
