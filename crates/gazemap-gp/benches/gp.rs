@@ -1,4 +1,5 @@
-//! Criterion benches of gazemap-gp on seeded data: kernel evaluation (value, value+gradient),
+//! Criterion benches of gazemap-gp on seeded data: kernel evaluation (value, value+gradient;
+//! pairwise and the vectorized column forms),
 //! one exact likelihood-with-gradient evaluation, an exact fit, VFE evaluation, and
 //! prediction (batch and single point).
 //!
@@ -7,7 +8,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use gazemap_gp::faer::Mat;
 use gazemap_gp::{
-    AnyKernel, Basis, GpParams, Hyperparameters, Inducing, Kernel, KernelKind, Method, TrainingData,
+    AnyKernel, Basis, Cols, GpParams, Hyperparameters, Inducing, Kernel, KernelKind, Method,
+    TrainingData, to_columns,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,6 +52,30 @@ fn kernels(c: &mut Criterion) {
                     for bb in &rows {
                         s += k.eval(a, bb);
                     }
+                }
+                s
+            })
+        });
+        let cols = to_columns(x.x_rows(), 6);
+        let xc = Cols::new(&cols, 6);
+        let mut out = vec![0.0; 1000];
+        let mut grad = vec![0.0; 1000 * k.n_params()];
+        c.bench_function(&format!("kernel/{name}/corr_column 1000x1000"), |b| {
+            b.iter(|| {
+                let mut s = 0.0;
+                for a in &rows {
+                    k.corr_column(xc, a, &mut out);
+                    s += out[0];
+                }
+                s
+            })
+        });
+        c.bench_function(&format!("kernel/{name}/corr_grad_column 1000x1000"), |b| {
+            b.iter(|| {
+                let mut s = 0.0;
+                for a in &rows {
+                    k.corr_grad_column(xc, a, &mut out, &mut grad);
+                    s += out[0] + grad[0];
                 }
                 s
             })

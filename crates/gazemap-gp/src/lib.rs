@@ -114,7 +114,8 @@ pub use error::{GpError, Result};
 pub use faer;
 pub use fit::LmlEvaluation;
 pub use kernel::{
-    AnyKernel, ArdSquaredExponential, Kernel, KernelKind, Matern52, SquaredExponential,
+    AnyKernel, ArdSquaredExponential, Cols, Kernel, KernelKind, Matern52, SquaredExponential,
+    to_columns,
 };
 pub use linalg::JITTER_LADDER;
 pub use model::{
