@@ -176,6 +176,11 @@ impl<'a> Cols<'a> {
     }
 }
 
+/// `out[i] = |xᵢ − c|²` for every point of `x`, vectorized (k-means and other distance scans).
+pub(crate) fn sq_dist_column(x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+    pulp::Arch::new().dispatch(|| sq_dist_into(x, c, &[1.0], out, None));
+}
+
 /// Dimension-major copy of row-major points (`x.len() = n·dim`), for [`Cols::new`].
 pub fn to_columns(x: &[f64], dim: usize) -> Vec<f64> {
     let n = x.len().checked_div(dim).unwrap_or(0);

@@ -44,7 +44,7 @@ use crate::exact::CoreEval;
 use crate::fit::{
     Chosen, Evaluator, choose_hyperparameters, finish_report, make_kernel, warm_start_subset,
 };
-use crate::kernel::{AnyKernel, Cols, Kernel, to_columns};
+use crate::kernel::{AnyKernel, Cols, Kernel, sq_dist_column, to_columns};
 use crate::linalg::{self, Rows, view, view_mut};
 use crate::model::{GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver};
@@ -56,20 +56,30 @@ const BLOCK: usize = 256;
 /// depend on the number of threads.
 const CHUNKS: usize = 16;
 
+/// Points per parallel task of the k-means scans.
+const KMEANS_CHUNK: usize = 4096;
+
 /// Seeded k-means++ seeding followed by `iters` Lloyd iterations; returns m row-major centres.
+/// The distance scans run over points in the vectorized column layout; ties go to the lower
+/// centre index.
 pub fn kmeans_pp(x: &[f64], dim: usize, m: usize, iters: usize, seed: u64) -> Vec<f64> {
     let n = x.len() / dim;
     let m = m.min(n);
     let rows = Rows::new(x, dim);
+    let xt = to_columns(x, dim);
+    let xc = Cols::new(&xt, dim);
+    let chunks: Vec<(usize, usize)> = (0..n)
+        .step_by(KMEANS_CHUNK)
+        .map(|s| (s, KMEANS_CHUNK.min(n - s)))
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let sq = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(u, v)| (u - v) * (u - v)).sum::<f64>();
     let mut centers: Vec<f64> = Vec::with_capacity(m * dim);
     let first = rng.random_range(0..n);
     centers.extend_from_slice(rows.row(first));
-    let mut d2: Vec<f64> = (0..n)
-        .into_par_iter()
-        .map(|i| sq(rows.row(i), rows.row(first)))
-        .collect();
+    let mut d2 = vec![0.0; n];
+    d2.par_chunks_mut(KMEANS_CHUNK)
+        .zip(&chunks)
+        .for_each(|(d, &(s, len))| sq_dist_column(xc.range(s, len), rows.row(first), d));
     while centers.len() < m * dim {
         let total: f64 = d2.iter().sum();
         let pick = if total > 0.0 {
@@ -87,22 +97,35 @@ pub fn kmeans_pp(x: &[f64], dim: usize, m: usize, iters: usize, seed: u64) -> Ve
             rng.random_range(0..n)
         };
         let c = rows.row(pick).to_vec();
-        d2.par_iter_mut()
-            .enumerate()
-            .for_each(|(i, v)| *v = v.min(sq(rows.row(i), &c)));
+        d2.par_chunks_mut(KMEANS_CHUNK)
+            .zip(&chunks)
+            .for_each(|(d, &(s, len))| {
+                let mut buf = vec![0.0; len];
+                sq_dist_column(xc.range(s, len), &c, &mut buf);
+                for (v, b) in d.iter_mut().zip(&buf) {
+                    *v = v.min(*b);
+                }
+            });
         centers.extend_from_slice(&c);
     }
     for _ in 0..iters {
-        let assign: Vec<usize> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let xi = rows.row(i);
-                (0..m)
-                    .map(|k| (k, sq(xi, &centers[k * dim..(k + 1) * dim])))
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map_or(0, |(k, _)| k)
-            })
-            .collect();
+        let mut assign = vec![0usize; n];
+        assign
+            .par_chunks_mut(KMEANS_CHUNK)
+            .zip(&chunks)
+            .for_each(|(a, &(s, len))| {
+                let mut best = vec![f64::INFINITY; len];
+                let mut buf = vec![0.0; len];
+                for k in 0..m {
+                    sq_dist_column(xc.range(s, len), &centers[k * dim..(k + 1) * dim], &mut buf);
+                    for ((b, ak), &v) in best.iter_mut().zip(a.iter_mut()).zip(&buf) {
+                        if v < *b {
+                            *b = v;
+                            *ak = k;
+                        }
+                    }
+                }
+            });
         let mut sums = vec![0.0; m * dim];
         let mut counts = vec![0usize; m];
         for (i, &k) in assign.iter().enumerate() {
