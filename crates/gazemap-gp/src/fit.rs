@@ -537,7 +537,9 @@ fn fit_exact(
     };
     let eval = |k: &AnyKernel, lam: f64, grad: bool| prob.eval(k, lam, grad, false);
     let sub = warm_start_subset(params, data, None);
-    let sub_design = sub.as_ref().map(|d| d.design(params.basis)).transpose()?;
+    // A subset whose design the basis rejects (e.g. a column constant on the subset only)
+    // just means no warm start.
+    let sub_design = sub.as_ref().and_then(|d| d.design(params.basis).ok());
     let sub_prob = sub
         .as_ref()
         .zip(sub_design.as_ref())
@@ -552,7 +554,9 @@ fn fit_exact(
         let pr = sub_prob.as_ref().expect("only called with a subset");
         pr.eval(k, lam, grad, false)
     };
-    let warm = sub.as_ref().map(|d| (&sub_eval as &Evaluator<'_>, d.n()));
+    let warm = sub_prob
+        .as_ref()
+        .map(|pr| (&sub_eval as &Evaluator<'_>, pr.y.len()));
     let Chosen {
         hyper,
         mut report,

@@ -977,7 +977,9 @@ pub(crate) fn fit_sparse(
     let eval = |k: &AnyKernel, lam: f64, g: bool| prob.eval(k, lam, g, false).map(|r| r.0);
     // Warm start: the same inducing points, a subset of the rows.
     let sub = warm_start_subset(params, data, Some(prob.m()));
-    let sub_design = sub.as_ref().map(|d| d.design(params.basis)).transpose()?;
+    // A subset whose design the basis rejects (e.g. a column constant on the subset only)
+    // just means no warm start.
+    let sub_design = sub.as_ref().and_then(|d| d.design(params.basis).ok());
     let sub_xt = sub.as_ref().map(|d| to_columns(d.x_rows(), d.dim()));
     let sub_prob = sub
         .as_ref()
@@ -994,7 +996,9 @@ pub(crate) fn fit_sparse(
         let pr = sub_prob.as_ref().expect("only called with a subset");
         pr.eval(k, lam, g, false).map(|r| r.0)
     };
-    let warm = sub.as_ref().map(|d| (&sub_eval as &Evaluator<'_>, d.n()));
+    let warm = sub_prob
+        .as_ref()
+        .map(|pr| (&sub_eval as &Evaluator<'_>, pr.y.len()));
     let Chosen {
         hyper,
         mut report,
