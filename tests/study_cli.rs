@@ -1,6 +1,7 @@
-//! End-to-end tests of the study commands of the `gazemap` binary: a short `demo --quick`, the
-//! schema of `table1.json`, `evaluate` on bad input (exit 2 with a clear message), and
-//! `train` + `predict` from a stream on standard input.
+//! End-to-end tests of the study commands of the `gazemap` binary: a short `demo --quick` (and
+//! with the `paper` preset and a train sample), the schema of `table1.json`, `evaluate` on bad
+//! input (exit 2 with a clear message), and `train` + `predict` from a stream on standard
+//! input, with running and whole-input normalization.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -215,26 +216,37 @@ fn no_labelled_frames_is_bad_input() {
     assert_bad_input(&o, &["no labelled frames"]);
 }
 
-#[test]
-fn train_then_predict_from_a_stream() {
-    let (dir, frames) = small_recording();
-    let model = dir.path().join("gaze.model");
-    let o = gazemap(&[
-        "train",
-        "--frames",
-        dir.path().join("frames.csv").to_str().unwrap(),
-        "--markers",
-        dir.path().join("markers.json").to_str().unwrap(),
-        "--inducing",
-        "16",
-        "--out",
-        model.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+/// The gaze model trained (`gazemap train`) on the small recording, once.
+fn small_model() -> &'static Path {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let (dir, _) = small_recording();
+        let model = dir.path().join("gaze.model");
+        let o = gazemap(&[
+            "train",
+            "--frames",
+            dir.path().join("frames.csv").to_str().unwrap(),
+            "--markers",
+            dir.path().join("markers.json").to_str().unwrap(),
+            "--inducing",
+            "16",
+            "--out",
+            model.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        model
+    })
+}
 
-    // Stream the first 400 frames of d01 and a malformed line on standard input.
+/// The first 400 frames of the small recording (d01, parked) with a malformed line.
+fn stream_input(frames: &str) -> String {
     let mut input: Vec<&str> = frames.lines().take(401).collect();
     input.insert(50, "d01,parked,not-a-number,0,,0,0,0,0,0,0,0,,0");
+    input.join("\n") + "\n"
+}
+
+/// Runs `gazemap predict --frames -` with `text` on standard input.
+fn predict_stdin(model: &Path, text: &str, extra: &[&str]) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_gazemap"))
         .args([
             "predict",
@@ -243,16 +255,34 @@ fn train_then_predict_from_a_stream() {
             "--frames",
             "-",
         ])
+        .args(extra)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let mut stdin = child.stdin.take().unwrap();
-    let text = input.join("\n") + "\n";
+    let text = text.to_owned();
     let writer = std::thread::spawn(move || stdin.write_all(text.as_bytes()));
     let o = child.wait_with_output().unwrap();
     writer.join().unwrap().unwrap();
+    o
+}
+
+fn json_lines(o: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn train_then_predict_from_a_stream() {
+    let (_, frames) = small_recording();
+    let model = small_model();
+
+    // Stream the first 400 frames of d01 and a malformed line on standard input.
+    let o = predict_stdin(model, &stream_input(frames), &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("skipped"),
@@ -303,4 +333,108 @@ fn predict_rejects_a_file_that_is_not_a_model() {
         frames.to_str().unwrap(),
     ]);
     assert_bad_input(&o, &["not a gazemap gaze model"]);
+}
+
+#[test]
+fn predict_normalizes_with_the_whole_input_from_stdin_or_a_file() {
+    let (dir, frames) = small_recording();
+    let model = small_model();
+    let text = stream_input(frames);
+    let whole = predict_stdin(model, &text, &["--normalization", "whole"]);
+    assert_eq!(whole.status.code(), Some(0), "{}", stderr(&whole));
+    assert!(
+        stderr(&whole).contains("skipped"),
+        "the malformed line is reported"
+    );
+    let records = json_lines(&whole);
+    assert_eq!(records.len(), 400, "one record per good frame");
+    for (k, r) in records.iter().enumerate() {
+        assert_eq!(r["frame"].as_u64().unwrap(), k as u64, "in input order");
+    }
+    // The same input from a file gives the same records.
+    let file = dir.path().join("stream.csv");
+    std::fs::write(&file, &text).unwrap();
+    let from_file = gazemap(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--frames",
+        file.to_str().unwrap(),
+        "--normalization",
+        "whole",
+    ]);
+    assert_eq!(from_file.status.code(), Some(0), "{}", stderr(&from_file));
+    assert_eq!(from_file.stdout, whole.stdout);
+    // Running statistics differ from the whole input's during the stream and meet them at its
+    // end (the last frame with a pose has seen every frame).
+    let running = json_lines(&predict_stdin(model, &text, &[]));
+    let posed: Vec<usize> = (0..400)
+        .filter(|&k| records[k]["missing"] == false)
+        .collect();
+    let theta = |v: &[serde_json::Value], k: usize| v[k]["theta_deg"].as_f64().unwrap();
+    let first = posed[0];
+    let last = *posed.last().unwrap();
+    assert!(
+        (theta(&running, first) - theta(&records, first)).abs() > 1e-6,
+        "the warm-up statistics are not the whole input's"
+    );
+    assert!(
+        (theta(&running, last) - theta(&records, last)).abs() < 1e-6,
+        "running {} whole {}",
+        theta(&running, last),
+        theta(&records, last)
+    );
+}
+
+#[test]
+fn the_paper_preset_runs_in_the_demo_with_a_train_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("paper");
+    let o = gazemap(&[
+        "demo",
+        "--quick",
+        "--preset",
+        "paper",
+        "--subset",
+        "300",
+        "--train-sample",
+        "500",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("preset paper"), "{stdout}");
+    assert!(
+        stdout.contains("random sample of 500 training frames"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["model"]["preset"], "paper");
+    assert_eq!(report["model"]["subset_size"], 300);
+    for phase in ["parked", "driving"] {
+        let p = &report["phases"][phase];
+        for fold in p["folds"].as_array().unwrap() {
+            assert_eq!(fold["train_frames_evaluated"], 500, "{phase}");
+            assert!(fold["train_frames"].as_u64().unwrap() > 500);
+            let se = fold["train_sample_se"]["all"]["ci95"].as_f64().unwrap();
+            assert!(se > 0.0 && se < 0.05, "{phase}: SE {se}");
+        }
+        assert!(
+            p["train_sample"]["table1_train_se"]["all"]["ci95"]
+                .as_f64()
+                .unwrap()
+                > 0.0
+        );
+    }
+    let bad = gazemap(&[
+        "demo",
+        "--quick",
+        "--train-sample",
+        "lots",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_bad_input(&bad, &["--train-sample", "lots"]);
 }

@@ -3,7 +3,6 @@
 //! leave-one-driver-out evaluation of `gazemap-study`, show progress on stderr and write every
 //! file atomically.
 
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,11 +16,11 @@ use gazemap_formats::{
     write_frames, write_text_atomic,
 };
 use gazemap_study::evaluate::EvalProgress;
-use gazemap_study::model::TargetFrame;
-use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, PoseStats, StatsFrames};
+use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
+use gazemap_study::stream::{DEFAULT_WARMUP, PredictedFrame};
 use gazemap_study::{
-    ConfidenceRegion, Config, EvaluationOptions, GazeModel, GazeModelParams, Preset, RegionKind,
-    SparseMethod, figure, report, simulate,
+    Config, EvaluationOptions, GazeModel, GazeModelParams, Normalization, PredictOptions, Preset,
+    RegionKind, SparseMethod, StreamPredictor, StudyError, TrainSample, figure, report, simulate,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -185,6 +184,12 @@ pub struct DemoArgs {
     /// Region definition of the coverage.
     #[arg(long, value_enum, default_value = "ellipse")]
     pub region: RegionArg,
+    /// Training frames per fold that measure the train split (coverage, NLPD, angular
+    /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all
+    /// evaluated; the fits are not affected. The report gives the frames used and the binomial
+    /// standard error the sample implies (docs/model.md).
+    #[arg(long, value_name = "N|all", default_value_t = TrainSample::default(), value_parser = parse_train_sample)]
+    pub train_sample: TrainSample,
 }
 
 /// Leave-one-driver-out evaluation of the gaze model on recorded (or simulated) frames.
@@ -224,6 +229,12 @@ pub struct EvaluateArgs {
     /// Region definition of the coverage.
     #[arg(long, value_enum, default_value = "ellipse")]
     pub region: RegionArg,
+    /// Training frames per fold that measure the train split (coverage, NLPD, angular
+    /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all
+    /// evaluated; the fits are not affected. The report gives the frames used and the binomial
+    /// standard error the sample implies (docs/model.md).
+    #[arg(long, value_name = "N|all", default_value_t = TrainSample::default(), value_parser = parse_train_sample)]
+    pub train_sample: TrainSample,
     /// Fold of Fig. 5: index of the held-out driver in sorted order.
     #[arg(long, value_name = "K", default_value_t = 0)]
     pub figure_fold: usize,
@@ -263,12 +274,20 @@ pub struct TrainArgs {
 /// Frames without a head pose give {"missing": true}. Malformed records are reported on stderr
 /// and skipped.
 ///
-/// Each driver and phase is normalized (Eq. 1) by running statistics of its own frames; the
-/// first --warmup frames of each are held back until the statistics exist, then every frame
-/// is predicted as it arrives.
+/// Normalization (Eq. 1, per driver and phase, docs/model.md):
+///   --normalization running (default, for live streams): the mean and standard deviation of
+///     the driver's frames seen so far. The first --warmup frames of each driver and phase
+///     are held back until the statistics exist, predicted with the statistics of the
+///     warm-up, then every frame is predicted as it arrives, with the statistics up to it.
+///   --normalization whole (for recordings): reads the whole input first (a file or standard
+///     input, buffered), computes each driver's and phase's statistics over all of it exactly
+///     as `train` and `evaluate` do, then predicts every frame, in input order. A driver then
+///     gets the inputs the evaluation gives them as a held-out driver. Nothing is written
+///     before the input ends.
 ///
 /// Examples:
 ///   gazemap predict --model gaze.model --frames drive.csv --out gaze.jsonl
+///   gazemap predict --model gaze.model --frames drive.csv --normalization whole --out gaze.jsonl
 ///   tail -f live.csv | gazemap predict --model gaze.model --frames - --out -
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
@@ -288,9 +307,33 @@ pub struct PredictArgs {
     /// Region definition.
     #[arg(long, value_enum, default_value = "ellipse")]
     pub region: RegionArg,
-    /// Frames with a pose per driver and phase before the normalization statistics are used.
-    #[arg(long, value_name = "N", default_value_t = 150)]
+    /// Statistics of the normalization: running (frames so far) or whole (the whole input).
+    #[arg(long, value_enum, default_value = "running")]
+    pub normalization: NormalizationArg,
+    /// --normalization running: statistics frames with a pose per driver and phase before the
+    /// statistics are used.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_WARMUP)]
     pub warmup: usize,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum NormalizationArg {
+    /// Running statistics of the frames seen so far, after a warm-up (live streams).
+    Running,
+    /// Statistics of the whole input, as training and evaluation (recordings; buffers the input).
+    Whole,
+}
+
+/// `--train-sample`: a number of frames (0 means all) or `all`.
+fn parse_train_sample(s: &str) -> Result<TrainSample, String> {
+    if s.eq_ignore_ascii_case("all") {
+        return Ok(TrainSample::All);
+    }
+    match s.parse::<usize>() {
+        Ok(0) => Ok(TrainSample::All),
+        Ok(n) => Ok(TrainSample::Random(n)),
+        Err(_) => Err(format!("{s:?} is neither a number of frames nor `all`")),
+    }
 }
 
 fn spinner(message: &str) -> ProgressBar {
@@ -425,6 +468,9 @@ fn print_summary(
             p.nlpd[1]
         )?;
     }
+    if let Some(note) = report::train_sample_note(evaluation) {
+        writeln!(stdout, "\n{note}")?;
+    }
     writeln!(stdout, "\nin {:.1} s; wrote:", elapsed.as_secs_f64())?;
     for path in written {
         writeln!(stdout, "  {}", path.display())?;
@@ -493,6 +539,7 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         phases: None,
         region: args.region.kind(),
         figure_fold: 0,
+        train_sample: args.train_sample,
     };
     let (evaluation, mut written) =
         evaluate_and_write(&records, study.markers(), &options, &args.out)?;
@@ -513,6 +560,7 @@ pub fn evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
         phases: phases_of(&args.phase),
         region: args.region.kind(),
         figure_fold: args.figure_fold,
+        train_sample: args.train_sample,
     };
     let (evaluation, written) = evaluate_and_write(&records, &markers, &options, &args.out)
         .with_context(|| format!("evaluating {}", args.frames.display()))?;
@@ -569,149 +617,33 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Welford running mean and variance of the six pose parameters.
-#[derive(Debug, Clone, Default)]
-struct Running {
-    n: usize,
-    mean: [f64; 6],
-    m2: [f64; 6],
-}
-
-impl Running {
-    fn push(&mut self, x: [f64; 6]) {
-        self.n += 1;
-        for ((v, mean), m2) in x.iter().zip(&mut self.mean).zip(&mut self.m2) {
-            let d = v - *mean;
-            *mean += d / self.n as f64;
-            *m2 += d * (v - *mean);
-        }
-    }
-
-    /// The statistics, if every parameter varies.
-    fn stats(&self) -> Option<PoseStats> {
-        if self.n < 2 {
-            return None;
-        }
-        let sd = self.m2.map(|m| (m / (self.n - 1) as f64).sqrt());
-        sd.iter()
-            .all(|s| *s > 0.0 && s.is_finite())
-            .then_some(PoseStats {
-                mean: self.mean,
-                sd,
-                frames: self.n,
-            })
-    }
-}
-
-/// Per driver and phase: running statistics and the frames held back during the warm-up.
-#[derive(Default)]
-struct Stream {
-    running: Running,
-    held: Vec<FrameRecord>,
-    live: bool,
-}
-
-struct Predictor<'a> {
-    model: &'a GazeModel,
-    kind: RegionKind,
-    level: f64,
-    space: &'static str,
-}
-
-impl Predictor<'_> {
-    fn record(&self, r: &FrameRecord, stats: Option<&PoseStats>) -> anyhow::Result<String> {
-        let mut o = serde_json::Map::new();
-        o.insert("driver".into(), r.driver.clone().into());
-        o.insert("phase".into(), r.phase.as_str().into());
-        o.insert("frame".into(), r.frame.into());
-        o.insert("time_s".into(), r.time_s.into());
-        let Some(pose) = r.pose else {
-            o.insert("missing".into(), true.into());
-            return Ok(serde_json::Value::Object(o).to_string());
-        };
-        o.insert("missing".into(), false.into());
-        let Some(stats) = stats else {
-            o.insert(
-                "error".into(),
-                "no normalization statistics: the driver's head pose did not vary over the frames seen"
-                    .into(),
-            );
-            return Ok(serde_json::Value::Object(o).to_string());
-        };
-        let phase_model = self.model.phase(r.phase).ok_or_else(|| {
-            gazemap_study::StudyError::PhaseNotModelled {
-                phase: r.phase,
-                trained: self
-                    .model
-                    .phases()
-                    .map(|(p, _)| p.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            }
-        })?;
-        let d = phase_model.predict_one(&stats.normalize(&pose))?;
-        let region = d.region(self.kind, self.level)?;
-        let frame = TargetFrame::new(self.model.params().normalization.markers, stats);
-        let omega = if frame.preserves_area() {
-            region.solid_angle()
-        } else {
-            region.solid_angle_with(|t, p| frame.area_factor(t, p))
-        };
-        let camera = frame.to_camera(&gazemap_geometry::GazeAngles::new(d.theta, d.phi));
-        let deg = f64::to_degrees;
-        o.insert("space".into(), self.space.into());
-        o.insert("theta_deg".into(), deg(d.theta).into());
-        o.insert("phi_deg".into(), deg(d.phi).into());
-        o.insert("sigma_theta_deg".into(), deg(d.sd_theta).into());
-        o.insert("sigma_phi_deg".into(), deg(d.sd_phi).into());
-        o.insert(
-            "region".into(),
-            serde_json::json!({
-                "kind": self.kind.as_str(),
-                "level": self.level,
-                "semi_axes_deg": [deg(region.half_theta), deg(region.half_phi)],
-            }),
-        );
-        o.insert("solid_angle_sr".into(), omega.into());
-        o.insert(
-            "sphere_share".into(),
-            ConfidenceRegion::sphere_share(omega).into(),
-        );
-        o.insert(
-            "gaze_camera".into(),
-            serde_json::json!({ "theta_deg": deg(camera.theta), "phi_deg": deg(camera.phi) }),
-        );
-        Ok(serde_json::Value::Object(o).to_string())
-    }
-}
-
-/// Runs `gazemap predict`.
+/// Runs `gazemap predict`: reads the frames, feeds them to the library's stream predictor and
+/// writes its records.
 pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
-    if !(args.level > 0.0 && args.level < 1.0) {
-        return Err(UsageError(format!("--level {} must be in (0, 1)", args.level)).into());
+    let options = PredictOptions {
+        region: args.region.kind(),
+        level: args.level,
+        normalization: match args.normalization {
+            NormalizationArg::Running => Normalization::Running {
+                warmup: args.warmup,
+            },
+            NormalizationArg::Whole => Normalization::Whole,
+        },
     }
-    if args.warmup < 2 {
-        return Err(UsageError(format!(
-            "--warmup {} must be at least 2 (Eq. 1 needs a standard deviation)",
-            args.warmup
-        ))
-        .into());
-    }
+    .check()
+    .map_err(|e| {
+        UsageError(match e {
+            StudyError::InvalidLevel { level } => format!("--level {level} must be in (0, 1)"),
+            StudyError::InvalidModelOption { value, reason, .. } => {
+                format!("--warmup {value} {reason}")
+            }
+            other => other.to_string(),
+        })
+    })?;
     let bytes = std::fs::read(&args.model)
         .map_err(|e| UsageError(format!("cannot read --model {}: {e}", args.model.display())))?;
     let model = GazeModel::from_bytes(&bytes)
         .with_context(|| format!("reading the model {}", args.model.display()))?;
-    let normalization = model.params().normalization;
-    let predictor = Predictor {
-        model: &model,
-        kind: args.region.kind(),
-        level: args.level,
-        space: match normalization.markers {
-            MarkerMapping::None => "driver_camera",
-            MarkerMapping::Eq1 => "eq1_scaled",
-            MarkerMapping::MeanHeadFrame => "mean_head_frame",
-        },
-    };
     let stdin_name = Path::new("-");
     let input: Box<dyn std::io::Read> = if args.frames == stdin_name {
         Box::new(std::io::stdin().lock())
@@ -726,9 +658,20 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     };
     let reader = FramesReader::from_reader(&args.frames, std::io::BufReader::new(input))?;
     let run = |out: &mut dyn Write| -> anyhow::Result<usize> {
-        let mut streams: BTreeMap<(String, Phase), Stream> = BTreeMap::new();
+        let mut predictor = StreamPredictor::new(&model, options);
         let mut written = 0usize;
         let mut skipped = 0usize;
+        let mut emit = |out: &mut dyn Write, frames: Vec<PredictedFrame>| -> anyhow::Result<()> {
+            if frames.is_empty() {
+                return Ok(());
+            }
+            for f in &frames {
+                writeln!(out, "{}", f.to_json())?;
+            }
+            written += frames.len();
+            out.flush()?;
+            Ok(())
+        };
         for item in reader {
             let r = match item {
                 Ok(r) => r,
@@ -739,40 +682,9 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
                     continue;
                 }
             };
-            let s = streams.entry((r.driver.clone(), r.phase)).or_default();
-            if let Some(pose) = r.pose
-                && normalization.stats_frames(r.phase).selects(&r)
-            {
-                s.running.push(pose.to_array());
-            }
-            if !s.live {
-                s.held.push(r);
-                if s.running.n >= args.warmup
-                    && let Some(stats) = s.running.stats()
-                {
-                    s.live = true;
-                    for h in s.held.drain(..) {
-                        writeln!(out, "{}", predictor.record(&h, Some(&stats))?)?;
-                        written += 1;
-                    }
-                    out.flush()?;
-                }
-                continue;
-            }
-            let stats = s.running.stats();
-            writeln!(out, "{}", predictor.record(&r, stats.as_ref())?)?;
-            out.flush()?;
-            written += 1;
+            emit(out, predictor.push(r)?)?;
         }
-        // The end of the stream: frames still held use what statistics there are.
-        for s in streams.values_mut() {
-            let stats = s.running.stats();
-            for h in s.held.drain(..) {
-                writeln!(out, "{}", predictor.record(&h, stats.as_ref())?)?;
-                written += 1;
-            }
-        }
-        out.flush()?;
+        emit(out, predictor.finish()?)?;
         if skipped > 0 {
             let _ = writeln!(
                 std::io::stderr().lock(),

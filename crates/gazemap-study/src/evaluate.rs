@@ -17,10 +17,22 @@
 //!
 //! Per marker, the counts are pooled over folds. One fold's normalized distances (Eq. 3) are kept
 //! for Fig. 5.
+//!
+//! **Test frames are always all evaluated.** The train split is measured on every training
+//! frame or, with [`TrainSample::Random`] (the default, [`DEFAULT_TRAIN_SAMPLE`] frames), on a
+//! seeded random sample of each fold's training frames drawn without replacement: an exact GP
+//! of the `paper` preset costs O(2000²) per predicted frame, and each fold has about 47,000
+//! training frames. The sample's binomial standard error (with the finite-population
+//! correction, since the sample is drawn from the fold's training frames) is reported per fold
+//! and for Table I's mean over folds ([`FoldResult::train_sample_se`],
+//! [`PhaseEvaluation::train_sample_se`]); it is 0 when every frame is used. The sample decides
+//! only which frames are *measured*: the GPs are fitted exactly as without it.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use gazemap_formats::{FrameRecord, MarkerSet, Phase};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -106,6 +118,72 @@ impl Split {
     }
 }
 
+/// Default size of the per-fold random sample of training frames that measures the train split:
+/// the binomial standard error of a fold's 95% train coverage near 0.93 is then
+/// √(0.93 · 0.07 / 5000) ≈ 0.36 percentage points, and that of Table I's mean over 16 folds
+/// about 0.09 points, below the table's last digit.
+pub const DEFAULT_TRAIN_SAMPLE: usize = 5000;
+
+/// Which training frames of a fold measure the train split (coverage, NLPD, angular error,
+/// Fig. 5's training points). Fitting always uses every training frame the preset uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainSample {
+    /// Every training frame.
+    All,
+    /// A random sample of this many training frames per fold (every frame when the fold has
+    /// no more, or with 0), drawn without replacement and seeded by the model seed, the phase and the
+    /// fold: the same for any number of threads.
+    Random(usize),
+}
+
+impl Default for TrainSample {
+    /// [`TrainSample::Random`] of [`DEFAULT_TRAIN_SAMPLE`] frames.
+    fn default() -> Self {
+        TrainSample::Random(DEFAULT_TRAIN_SAMPLE)
+    }
+}
+
+impl std::fmt::Display for TrainSample {
+    /// `all`, or the sample size (the command line's `--train-sample` value).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TrainSample::All => f.write_str("all"),
+            TrainSample::Random(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+impl TrainSample {
+    /// The indices (sorted) of the frames of a fold's `n` training frames that are measured.
+    /// `stream` distinguishes the folds of a phase and the phases.
+    pub fn indices(self, n: usize, seed: u64, stream: u64) -> Vec<usize> {
+        match self {
+            TrainSample::Random(m) if m > 0 && m < n => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ TRAIN_SAMPLE_SALT);
+                rng.set_stream(stream);
+                let mut idx = rand::seq::index::sample(&mut rng, n, m).into_vec();
+                idx.sort_unstable();
+                idx
+            }
+            _ => (0..n).collect(),
+        }
+    }
+}
+
+/// Separates the train sample's random stream from the model's (subsets, k-means++).
+const TRAIN_SAMPLE_SALT: u64 = 0x7472_6169_6e5f_7361;
+
+/// Binomial standard error of a coverage `c` measured on `n` of `total` frames drawn without
+/// replacement: `√(c(1 − c)/n · (total − n)/(total − 1))`; 0 when every frame is measured.
+pub fn sample_standard_error(c: f64, n: usize, total: usize) -> f64 {
+    if n == 0 || n >= total {
+        return 0.0;
+    }
+    let fpc = (total - n) as f64 / (total - 1) as f64;
+    (c * (1.0 - c) / n as f64 * fpc).sqrt()
+}
+
 /// What to evaluate.
 #[derive(Debug, Clone)]
 pub struct EvaluationOptions {
@@ -118,6 +196,8 @@ pub struct EvaluationOptions {
     /// The fold whose distances are kept for Fig. 5: index of the held-out driver among the
     /// phase's drivers in sorted order (clamped to the last).
     pub figure_fold: usize,
+    /// The training frames that measure the train split (test frames: always all).
+    pub train_sample: TrainSample,
 }
 
 /// Progress of an evaluation.
@@ -197,8 +277,13 @@ pub struct FoldResult {
     pub test_driver: String,
     /// The drivers whose frames trained the GPs (as the fitted model records them).
     pub train_drivers: Vec<String>,
-    /// Training frames.
+    /// Training frames (every one is given to the fit).
     pub n_train: usize,
+    /// Training frames measured for the train split (the sample; `n_train` with all).
+    pub n_train_evaluated: usize,
+    /// Binomial standard error of the train coverage from the sample, `[group][level]`
+    /// (see [`sample_standard_error`]; 0 when every training frame is measured).
+    pub train_sample_se: [[f64; 3]; 4],
     /// Test frames.
     pub n_test: usize,
     /// θ GP.
@@ -268,6 +353,13 @@ pub struct PhaseEvaluation {
     pub folds: Vec<FoldResult>,
     /// Table I: mean over folds of the coverage, `[group][split][level]`.
     pub table: [[[f64; 3]; 2]; 4],
+    /// Standard error of Table I's train entries from the train sample, `[group][level]`:
+    /// `√(Σ SE_k²) / K` over the K folds (the folds' samples are independent); 0 with every
+    /// training frame.
+    pub train_sample_se: [[f64; 3]; 4],
+    /// Training frames measured, summed over folds, and training frames in all, summed over
+    /// folds.
+    pub train_frames_evaluated: [usize; 2],
     /// Mean over folds of the NLPD, (train, test).
     pub nlpd: [f64; 2],
     /// Mean over folds of the angular error, degrees, (train, test).
@@ -287,6 +379,8 @@ pub struct Evaluation {
     pub model: crate::model::GazeModelParams,
     /// The region definition.
     pub region: RegionKind,
+    /// The training frames that measured the train split.
+    pub train_sample: TrainSample,
     /// Per phase.
     pub phases: Vec<PhaseEvaluation>,
 }
@@ -399,12 +493,14 @@ pub fn evaluate(
                 .find(|(p, _)| *p == phase)
                 .map_or(0, |(_, d)| d.len());
             let keep_figure = k == options.figure_fold.min(n_drivers - 1);
+            let stream = ((phase as u64) << 32) | k as u64;
             let r = run_fold(
                 &by_phase[&phase],
                 driver,
                 &prepared.normalizer,
                 options,
                 keep_figure,
+                stream,
             );
             progress(EvalProgress::FoldDone {
                 phase,
@@ -436,6 +532,7 @@ pub fn evaluate(
     Ok(Evaluation {
         model: *options.model.params(),
         region: options.region,
+        train_sample: options.train_sample,
         phases,
     })
 }
@@ -459,12 +556,19 @@ fn run_fold(
     normalizer: &Normalizer,
     options: &EvaluationOptions,
     keep_figure: bool,
+    stream: u64,
 ) -> Result<(FoldResult, Option<FigureData>), StudyError> {
     let (train, test) = split_fold(samples, test_driver);
     let phase = samples[0].phase;
     let model: PhaseModel = options
         .model
         .fit_phase(&train, &mut |_: Angle, _: &gazemap_gp::FitEvent| {})?;
+    let measured: Vec<&Sample> = options
+        .train_sample
+        .indices(train.len(), options.model.params().seed, stream)
+        .into_iter()
+        .map(|i| train[i])
+        .collect();
     let mapping = options.model.params().normalization.markers;
     let mut per_marker: BTreeMap<u32, MarkerCounts> = BTreeMap::new();
     let mut figure = keep_figure.then(|| FigureData {
@@ -475,7 +579,7 @@ fn run_fold(
     });
     let mut solid = (0.0, 0usize);
     let mut splits = [SplitResult::default(), SplitResult::default()];
-    for (split, set) in [(Split::Train, &train), (Split::Test, &test)] {
+    for (split, set) in [(Split::Train, &measured), (Split::Test, &test)] {
         let inputs: Vec<[f64; 6]> = set.iter().map(|s| s.input).collect();
         let predictions = model.predict(&inputs)?;
         let result = &mut splits[split as usize];
@@ -541,12 +645,24 @@ fn run_fold(
     }
     let solid_angle_95_sr = solid.0 / solid.1.max(1) as f64;
     let [train_split, test_split] = splits;
+    let mut train_sample_se = [[0.0; 3]; 4];
+    for (g, (se, counts)) in Group::ALL
+        .iter()
+        .zip(train_sample_se.iter_mut().zip(&train_split.groups))
+    {
+        let total = train.iter().filter(|s| g.contains(s.marker)).count();
+        if let Some(c) = counts.coverage() {
+            *se = c.map(|c| sample_standard_error(c, counts.n, total));
+        }
+    }
     Ok((
         FoldResult {
             phase,
             test_driver: test_driver.to_owned(),
             train_drivers: model.drivers.clone(),
             n_train: train.len(),
+            n_train_evaluated: measured.len(),
+            train_sample_se,
             n_test: test.len(),
             theta: gp_summary(&model.theta, &model.search[0]),
             phi: gp_summary(&model.phi, &model.search[1]),
@@ -585,6 +701,27 @@ fn aggregate(
             }
         }
     }
+    let mut train_sample_se = [[0.0; 3]; 4];
+    for (g, row) in train_sample_se.iter_mut().enumerate() {
+        for (l, v) in row.iter_mut().enumerate() {
+            // Folds without frames of the group do not enter the mean (as in the table).
+            let (sum_sq, k) = folds
+                .iter()
+                .filter(|f| f.train.groups[g].n > 0)
+                .fold((0.0, 0usize), |(s, k), f| {
+                    (s + f.train_sample_se[g][l].powi(2), k + 1)
+                });
+            *v = if k == 0 {
+                0.0
+            } else {
+                sum_sq.sqrt() / k as f64
+            };
+        }
+    }
+    let train_frames_evaluated = [
+        folds.iter().map(|f| f.n_train_evaluated).sum(),
+        folds.iter().map(|f| f.n_train).sum(),
+    ];
     let split_mean = |get: fn(&SplitResult) -> f64| {
         [
             mean_of(folds.iter().map(|f| Some(get(&f.train)))),
@@ -622,6 +759,8 @@ fn aggregate(
         phase,
         folds,
         table,
+        train_sample_se,
+        train_frames_evaluated,
         nlpd,
         angular_error_deg,
         solid_angle_95_share,

@@ -20,6 +20,8 @@
 //!   per-axis intervals) and their solid angle.
 //! - [`evaluate()`]: leave-one-driver-out evaluation (Table I, extra metrics, Fig. 5 data);
 //!   [`report`] and [`figure`] turn it into text and PNG bytes.
+//! - [`stream`]: prediction of a head-pose stream ([`StreamPredictor`], `gazemap predict`),
+//!   normalized by running statistics or by those of the whole input ([`Normalization`]).
 //!
 //! This crate does no I/O: the binary writes the frames, markers, reports and figures through
 //! `gazemap-formats`.
@@ -42,19 +44,22 @@
 //! assert!(study.frames().eq(again.frames()));
 //!
 //! // Leave-one-driver-out evaluation of a small sparse model.
-//! use gazemap_study::{evaluate, EvaluationOptions, GazeModelParams, Preset, RegionKind};
+//! use gazemap_study::{evaluate, EvaluationOptions, GazeModelParams, Preset, RegionKind, TrainSample};
 //! let records: Vec<_> = study.frames().cloned().collect();
 //! let options = EvaluationOptions {
 //!     model: GazeModelParams::new(Preset::Full).inducing(16).check()?,
 //!     phases: None,
 //!     region: RegionKind::Ellipse,
 //!     figure_fold: 0,
+//!     train_sample: TrainSample::Random(500),
 //! };
 //! let evaluation = evaluate(&records, study.markers(), &options, &|_| {})?;
 //! let parked = &evaluation.phases[0];
 //! assert_eq!(parked.folds.len(), 2);
 //! let test_95 = parked.table[0][1][2]; // all markers, test, 95% CI
 //! assert!((0.0..=1.0).contains(&test_95));
+//! // The train split was measured on 500 frames per fold, the fits used all of them.
+//! assert!(parked.folds.iter().all(|f| f.n_train_evaluated == 500.min(f.n_train)));
 //! # Ok::<(), gazemap_study::StudyError>(())
 //! ```
 
@@ -66,12 +71,16 @@ pub mod normalize;
 pub mod region;
 pub mod report;
 pub mod simulator;
+pub mod stream;
 pub mod targets;
 
 pub use error::StudyError;
-pub use evaluate::{EvalProgress, Evaluation, EvaluationOptions, Group, Split, evaluate};
+pub use evaluate::{
+    EvalProgress, Evaluation, EvaluationOptions, Group, Split, TrainSample, evaluate,
+};
 pub use model::{GazeModel, GazeModelParams, Preset, SparseMethod, ValidGazeModelParams};
 pub use normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, StatsFrames};
 pub use region::{ConfidenceRegion, GazeDistribution, RegionKind};
 pub use simulator::config::{Config, DEFAULT_STUDY_TOML};
 pub use simulator::{RecordingSummary, SimulatedStudy, simulate};
+pub use stream::{Normalization, PredictOptions, StreamPredictor};

@@ -175,6 +175,68 @@ impl PoseStats {
     }
 }
 
+/// The statistics of every driver and phase present in `records`, each from that driver's own
+/// selected frames ([`NormalizationOptions::stats_frames`]), or why it has none: no selected
+/// frame with a pose ([`StudyError::NoFrames`]), a single one, or a parameter that does not
+/// vary ([`StudyError::DegenerateStats`]). The one rule of Eq. 1's statistics: training,
+/// evaluation and whole-input prediction all use it.
+pub fn group_stats<'a>(
+    records: impl IntoIterator<Item = &'a FrameRecord>,
+    options: NormalizationOptions,
+) -> BTreeMap<(String, Phase), Result<PoseStats, StudyError>> {
+    let mut groups: BTreeMap<(String, Phase), Vec<HeadPose>> = BTreeMap::new();
+    for r in records {
+        let poses = groups.entry((r.driver.clone(), r.phase)).or_default();
+        if let Some(pose) = r.pose
+            && options.stats_frames(r.phase).selects(r)
+        {
+            poses.push(pose);
+        }
+    }
+    groups
+        .into_iter()
+        .map(|((driver, phase), poses)| {
+            let selection = options.stats_frames(phase).as_str();
+            let s = match PoseStats::of(&poses) {
+                Some(s) => s,
+                None if poses.is_empty() => {
+                    return (
+                        (driver.clone(), phase),
+                        Err(StudyError::NoFrames {
+                            driver,
+                            phase,
+                            selection,
+                        }),
+                    );
+                }
+                None => {
+                    return (
+                        (driver.clone(), phase),
+                        Err(StudyError::DegenerateStats {
+                            driver,
+                            phase,
+                            parameter: "every parameter",
+                            sd: f64::NAN,
+                            frames: poses.len(),
+                        }),
+                    );
+                }
+            };
+            let result = match s.sd.iter().position(|&sd| !(sd > 0.0 && sd.is_finite())) {
+                Some(i) => Err(StudyError::DegenerateStats {
+                    driver: driver.clone(),
+                    phase,
+                    parameter: POSE_PARAMETERS[i],
+                    sd: s.sd[i],
+                    frames: s.frames,
+                }),
+                None => Ok(s),
+            };
+            ((driver, phase), result)
+        })
+        .collect()
+}
+
 /// One normalized labelled frame: the model's input and target.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
@@ -201,53 +263,15 @@ pub struct Normalizer {
 
 impl Normalizer {
     /// Computes the statistics of every driver and phase present in `records` from that
-    /// driver's own frames. A driver and phase whose selected frames have fewer than two poses,
-    /// or a parameter that does not vary, is an error.
+    /// driver's own frames ([`group_stats`]). A driver and phase whose selected frames have
+    /// fewer than two poses, or a parameter that does not vary, is an error.
     pub fn fit<'a>(
         records: impl IntoIterator<Item = &'a FrameRecord>,
         options: NormalizationOptions,
     ) -> Result<Self, StudyError> {
-        let mut groups: BTreeMap<(String, Phase), Vec<HeadPose>> = BTreeMap::new();
-        for r in records {
-            let group = groups.entry((r.driver.clone(), r.phase)).or_default();
-            if let Some(pose) = r.pose
-                && options.stats_frames(r.phase).selects(r)
-            {
-                group.push(pose);
-            }
-        }
         let mut stats = BTreeMap::new();
-        for ((driver, phase), poses) in groups {
-            let selection = options.stats_frames(phase).as_str();
-            let s = match PoseStats::of(&poses) {
-                Some(s) => s,
-                None if poses.is_empty() => {
-                    return Err(StudyError::NoFrames {
-                        driver,
-                        phase,
-                        selection,
-                    });
-                }
-                None => {
-                    return Err(StudyError::DegenerateStats {
-                        driver,
-                        phase,
-                        parameter: "every parameter",
-                        sd: f64::NAN,
-                        frames: poses.len(),
-                    });
-                }
-            };
-            if let Some(i) = s.sd.iter().position(|&sd| !(sd > 0.0 && sd.is_finite())) {
-                return Err(StudyError::DegenerateStats {
-                    driver,
-                    phase,
-                    parameter: POSE_PARAMETERS[i],
-                    sd: s.sd[i],
-                    frames: s.frames,
-                });
-            }
-            stats.insert((driver, phase), s);
+        for (key, s) in group_stats(records, options) {
+            stats.insert(key, s?);
         }
         Ok(Self { options, stats })
     }

@@ -7,6 +7,9 @@
 //! `{ "<phase>": { "<group>": { "<split>": { "ci50": f, "ci75": f, "ci95": f } } } }` with
 //! phase ∈ {`parked`, `driving`}, group ∈ {`all`, `left_windshield`, `right_windshield`,
 //! `outside_windshield`}, split ∈ {`train`, `test`}, values as fractions (mean over folds).
+//! When the train split was measured on a sample of the training frames
+//! ([`crate::TrainSample`]), `table1.md` says so with the standard error it implies, and
+//! `report.json` gives the frames measured and the standard errors per phase and per fold.
 
 use std::fmt::Write;
 
@@ -52,6 +55,9 @@ pub fn table1_markdown(e: &Evaluation) -> String {
             crate::RegionKind::PerAxis => "per-axis interval",
         }
     );
+    if let Some(note) = train_sample_note(e) {
+        let _ = writeln!(s, "{note}\n");
+    }
     s.push_str("| CI |");
     for g in Group::ALL {
         let _ = write!(
@@ -77,6 +83,45 @@ pub fn table1_markdown(e: &Evaluation) -> String {
         }
     }
     s
+}
+
+/// How the train split was measured, when it was a sample: the frames per fold and the largest
+/// standard error that sample implies on a train entry of the table, at 95% and over all levels.
+pub fn train_sample_note(e: &Evaluation) -> Option<String> {
+    let sampled: Vec<&PhaseEvaluation> = e
+        .phases
+        .iter()
+        .filter(|p| p.train_frames_evaluated[0] < p.train_frames_evaluated[1])
+        .collect();
+    if sampled.is_empty() {
+        return None;
+    }
+    let mut parts = Vec::new();
+    for p in sampled {
+        let folds = p.folds.len().max(1);
+        let max_of = |levels: &[usize]| {
+            p.train_sample_se
+                .iter()
+                .flat_map(|row| levels.iter().map(move |&l| row[l]))
+                .fold(0.0_f64, f64::max)
+        };
+        parts.push(format!(
+            "{}: {} of {} training frames per fold on average; standard error of a training \
+             entry ≤ {:.2} percentage points at 95% (all markers: {:.2}; ≤ {:.2} at any level)",
+            p.phase,
+            p.train_frames_evaluated[0] / folds,
+            p.train_frames_evaluated[1] / folds,
+            100.0 * max_of(&[2]),
+            100.0 * p.train_sample_se[0][2],
+            100.0 * max_of(&[0, 1, 2]),
+        ));
+    }
+    Some(format!(
+        "Training data: measured on a seeded random sample of {} training frames per fold \
+         (the fits are not affected; test data: every frame). {}.",
+        e.train_sample,
+        parts.join("; ")
+    ))
 }
 
 /// Table I as CSV in the paper's column order; values as fractions.
@@ -135,6 +180,14 @@ pub fn table1_json(e: &Evaluation) -> String {
     s
 }
 
+fn levels_value(v: &[f64; 3]) -> Value {
+    let mut m = Map::new();
+    for (key, x) in LEVEL_KEYS.iter().zip(v) {
+        m.insert((*key).to_owned(), json_number(*x));
+    }
+    Value::Object(m)
+}
+
 fn phase_value(p: &PhaseEvaluation) -> Value {
     let folds: Vec<Value> = p
         .folds
@@ -160,10 +213,17 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
                     "angular_error_deg": json_number(s.angular_error_deg),
                 })
             };
+            let se: Map<String, Value> = Group::ALL
+                .iter()
+                .zip(&f.train_sample_se)
+                .map(|(g, row)| (g.as_str().to_owned(), levels_value(row)))
+                .collect();
             json!({
                 "test_driver": f.test_driver,
                 "train_drivers": f.train_drivers,
                 "train_frames": f.n_train,
+                "train_frames_evaluated": f.n_train_evaluated,
+                "train_sample_se": se,
                 "test_frames": f.n_test,
                 "gp": { "theta": f.theta, "phi": f.phi },
                 "train": split(&f.train),
@@ -187,7 +247,17 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
             })
         })
         .collect();
+    let se: Map<String, Value> = Group::ALL
+        .iter()
+        .zip(&p.train_sample_se)
+        .map(|(g, row)| (g.as_str().to_owned(), levels_value(row)))
+        .collect();
     json!({
+        "train_sample": {
+            "train_frames_evaluated": p.train_frames_evaluated[0],
+            "train_frames": p.train_frames_evaluated[1],
+            "table1_train_se": se,
+        },
         "metrics": {
             "nlpd": { "train": json_number(p.nlpd[0]), "test": json_number(p.nlpd[1]) },
             "angular_error_deg": { "train": json_number(p.angular_error_deg[0]), "test": json_number(p.angular_error_deg[1]) },
@@ -210,6 +280,7 @@ pub fn report_json(e: &Evaluation) -> String {
         "schema": "gazemap.evaluation/1",
         "model": e.model,
         "region": e.region.as_str(),
+        "train_sample": e.train_sample,
         "table1": table1_value(e),
         "phases": phases,
     });

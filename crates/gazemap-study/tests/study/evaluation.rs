@@ -10,8 +10,8 @@ use gazemap_study::evaluate::split_fold;
 use gazemap_study::normalize::Sample;
 use gazemap_study::region::{RegionKind, chi2_2dof_radius};
 use gazemap_study::{
-    Evaluation, EvaluationOptions, GazeModel, GazeModelParams, Preset, StudyError, evaluate,
-    report, simulate,
+    Evaluation, EvaluationOptions, GazeModel, GazeModelParams, Preset, StudyError, TrainSample,
+    evaluate, report, simulate,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,7 +22,7 @@ use crate::support::{assert_close, config};
 /// A small study: 4 drivers, each marker looked at once per phase.
 const SMALL: &str = "[study]\nlooks_per_marker = 1\n[drivers]\ncount = 4\nmale = 2\n";
 
-fn small_study() -> &'static (Vec<FrameRecord>, MarkerSet) {
+pub fn small_study() -> &'static (Vec<FrameRecord>, MarkerSet) {
     static STUDY: OnceLock<(Vec<FrameRecord>, MarkerSet)> = OnceLock::new();
     STUDY.get_or_init(|| {
         let s = simulate(&config(SMALL)).unwrap();
@@ -30,7 +30,7 @@ fn small_study() -> &'static (Vec<FrameRecord>, MarkerSet) {
     })
 }
 
-fn small_options() -> EvaluationOptions {
+pub fn small_options() -> EvaluationOptions {
     EvaluationOptions {
         model: GazeModelParams::new(Preset::Full)
             .inducing(24)
@@ -40,10 +40,11 @@ fn small_options() -> EvaluationOptions {
         phases: None,
         region: RegionKind::Ellipse,
         figure_fold: 1,
+        train_sample: TrainSample::All,
     }
 }
 
-fn small_evaluation() -> &'static Evaluation {
+pub fn small_evaluation() -> &'static Evaluation {
     static EVAL: OnceLock<Evaluation> = OnceLock::new();
     EVAL.get_or_init(|| {
         let (records, markers) = small_study();
@@ -368,4 +369,115 @@ fn unusable_data_are_clear_errors() {
     expect_bad(&bad, markers, |e| {
         matches!(e, StudyError::NoLabelledFrames { .. })
     });
+}
+
+#[test]
+fn a_train_sample_measures_the_train_split_only() {
+    let (records, markers) = small_study();
+    let all = small_evaluation();
+    let mut options = small_options();
+    options.train_sample = TrainSample::Random(300);
+    let sampled = evaluate(records, markers, &options, &|_| {}).unwrap();
+    for (p, q) in all.phases.iter().zip(&sampled.phases) {
+        for (f, g) in p.folds.iter().zip(&q.folds) {
+            let what = format!("{} {}", p.phase, f.test_driver);
+            // The fits and the test split do not depend on the sample.
+            assert_eq!(f.theta, g.theta, "{what}: θ GP");
+            assert_eq!(f.phi, g.phi, "{what}: φ GP");
+            assert_eq!(f.test, g.test, "{what}: test split");
+            assert_eq!(f.n_train, g.n_train);
+            assert_eq!(
+                f.n_train_evaluated, f.n_train,
+                "{what}: all frames by default here"
+            );
+            assert_eq!(f.train_sample_se, [[0.0; 3]; 4]);
+            assert_eq!(g.n_train_evaluated, 300, "{what}");
+            assert_eq!(g.train.groups[0].n, 300);
+            // The sampled coverage estimates the all-frames coverage within its standard
+            // error (seeded, so deterministic; 4 SE leaves room for the 24 comparisons).
+            let se = g.train_sample_se[0];
+            for (l, se) in se.iter().enumerate() {
+                let c_all = f.train.groups[0].coverage().unwrap()[l];
+                let c = g.train.groups[0].coverage().unwrap()[l];
+                assert!(*se > 0.0);
+                assert!(
+                    (c - c_all).abs() <= 4.0 * se,
+                    "{what}, level {l}: sample {c}, all {c_all}, SE {se}"
+                );
+            }
+        }
+        assert_eq!(
+            q.figure.train.len(),
+            300,
+            "Fig. 5 shows the measured frames"
+        );
+        let folds = q.folds.len() as f64;
+        let se = (q
+            .folds
+            .iter()
+            .map(|f| f.train_sample_se[0][2].powi(2))
+            .sum::<f64>())
+        .sqrt()
+            / folds;
+        assert_close(
+            "SE of Table I's train entry",
+            q.train_sample_se[0][2],
+            se,
+            1e-15,
+        );
+        assert_eq!(q.train_frames_evaluated[0], 300 * q.folds.len());
+    }
+    let text = report::table1_markdown(&sampled);
+    assert!(text.contains("random sample"), "{text}");
+    assert!(!report::table1_markdown(all).contains("random sample"));
+}
+
+#[test]
+fn the_sample_standard_error_matches_repeated_sampling() {
+    use gazemap_study::evaluate::sample_standard_error;
+    // A population of 1000 frames, 300 inside; samples of 100 without replacement, drawn
+    // as the evaluation draws them. The spread of the sampled coverage over 4000 draws is the
+    // reference (its own relative sampling error is about 1/√(2·4000) ≈ 1.1%).
+    let inside: Vec<bool> = (0..1000).map(|i| i % 10 < 3).collect();
+    let draws: Vec<f64> = (0..4000u64)
+        .map(|k| {
+            let idx = TrainSample::Random(100).indices(1000, 5, k);
+            assert_eq!(idx.len(), 100);
+            assert!(idx.windows(2).all(|w| w[0] < w[1]), "sorted, distinct");
+            idx.iter().filter(|&&i| inside[i]).count() as f64 / 100.0
+        })
+        .collect();
+    let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+    let sd =
+        (draws.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / (draws.len() - 1) as f64).sqrt();
+    let formula = sample_standard_error(0.3, 100, 1000);
+    // √(0.3 · 0.7 / 100 · 900 / 999) = 0.043496…
+    assert_close("formula", formula, 0.043_496, 1e-6);
+    assert_close("sampling SD", sd, formula, 0.05 * formula);
+    assert_close(
+        "unbiased",
+        mean,
+        0.3,
+        3.0 * formula / (draws.len() as f64).sqrt(),
+    );
+    assert_eq!(
+        sample_standard_error(0.3, 1000, 1000),
+        0.0,
+        "every frame: no error"
+    );
+    assert_eq!(
+        TrainSample::All.indices(7, 0, 0),
+        (0..7).collect::<Vec<_>>()
+    );
+    assert_eq!(TrainSample::Random(9).indices(7, 0, 0).len(), 7);
+    assert_eq!(
+        TrainSample::Random(0).indices(7, 0, 0).len(),
+        7,
+        "0 means all"
+    );
+    assert_ne!(
+        TrainSample::Random(10).indices(1000, 0, 0),
+        TrainSample::Random(10).indices(1000, 0, 1),
+        "folds get different samples"
+    );
 }

@@ -1,9 +1,10 @@
 //! Integration tests of `gazemap-study`: the simulator against physical references and
 //! configured statistics, the normalization against its formulas, and the gaze model and its
-//! leave-one-driver-out evaluation. One test binary; each
+//! leave-one-driver-out evaluation, and stream prediction. One test binary; each
 //! module covers one concern.
 
 mod evaluation;
 mod normalization;
 mod simulator;
+mod stream;
 mod support;
