@@ -149,8 +149,9 @@ pub struct FitArgs {
     #[arg(long, default_value_t = 0)]
     pub restarts: usize,
     /// Start the search from the optimum of a looser search on a seeded random subset:
-    /// `auto` (exact fits of ≥ 1500 rows on 500; sparse fits on max(10·inducing, rows/10)),
-    /// `off`, or a number of rows. The search on all rows then runs to the usual tolerances.
+    /// `auto` (exact fits of ≥ 1500 rows on 500; sparse fits on k = max(10·inducing, rows/10)
+    /// when rows ≥ 4k; otherwise none), `off`, or a number of rows. The search on all rows then
+    /// applies its usual stopping rules.
     #[arg(long, default_value = "auto", value_name = "auto|off|N", value_parser = parse_warm_start)]
     pub warm_start: WarmStart,
     /// Seed of every random choice (restarts, subsets, k-means++).

@@ -39,14 +39,14 @@ pub(crate) struct CoreEval {
     pub beta: Vec<f64>,
     /// Relative jitter used.
     pub jitter: f64,
-    /// aⱼ for the kernel's η then ln λ (empty when no gradient was asked for).
+    /// aⱼ for the kernel's η then ln λ (empty when no gradient was asked for): ∂L/∂θⱼ =
+    /// ½(aⱼ/s − bⱼ) for every s. Exact: aⱼ = αᵀ∂Cα; sparse methods fill aⱼ, bⱼ with their own
+    /// contractions (including the VFE trace term's derivative in bⱼ), see [`crate::sparse`].
     pub grad_a: Vec<f64>,
-    /// bⱼ, same layout.
+    /// bⱼ, same layout (exact: tr(P ∂C/∂θⱼ)).
     pub grad_b: Vec<f64>,
     /// A term subtracted from L that does not scale with s (VFE's trace term; 0 otherwise).
     pub penalty: f64,
-    /// ∂penalty/∂θⱼ, same layout as `grad_a` (empty when zero).
-    pub grad_penalty: Vec<f64>,
     /// Factors for prediction, if requested.
     pub factors: Option<ExactFactors>,
 }
@@ -101,8 +101,7 @@ impl CoreEval {
         self.grad_a
             .iter()
             .zip(&self.grad_b)
-            .enumerate()
-            .map(|(j, (a, b))| 0.5 * (a / s - b) - self.grad_penalty.get(j).copied().unwrap_or(0.0))
+            .map(|(a, b)| 0.5 * (a / s - b))
             .collect()
     }
 
@@ -193,7 +192,6 @@ impl ExactProblem<'_> {
             grad_a,
             grad_b,
             penalty: 0.0,
-            grad_penalty: Vec::new(),
             factors,
         })
     }

@@ -244,7 +244,9 @@ pub(crate) fn optimize(
             None => {
                 let mut kern = kernel0.clone();
                 kern.set_log_params(&best.x[..k]);
-                eval(&kern, lambda, false)?.s_opt()
+                // with the gradient: sparse methods then use the same (stationary) q as the
+                // search did
+                eval(&kern, lambda, true)?.s_opt()
             }
         };
         Hyperparameters {
@@ -581,6 +583,7 @@ fn fit_exact(
         (prob.beta_mode == BetaMode::Marginal && p > 0).then(|| (f.g.clone(), f.l_a.clone()));
     let predictor = Predictor {
         kernel,
+        centers_cols: Predictor::columns(data.x_rows(), data.dim()),
         centers: data.x_rows().to_vec(),
         dim: data.dim(),
         weights: f.alpha,

@@ -36,28 +36,36 @@ pub trait Kernel: Clone + Send + Sync {
         self.eval_grad(a, b, grad);
     }
     /// `out[i] = ρ(xᵢ, c)` for every point of `x` (`out.len() ≥ x.len()`). The built-ins
-    /// override it with a vectorized form; the default loops over [`Kernel::eval`].
+    /// override it with a vectorized form; the default loops over [`Kernel::eval_grad`].
     fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
-        let mut p = vec![0.0; x.dim];
-        for (i, o) in out[..x.len()].iter_mut().enumerate() {
-            for (k, pk) in p.iter_mut().enumerate() {
-                *pk = x.coord(k)[i];
-            }
-            *o = self.eval(&p, c);
-        }
+        pairwise_column(self, x, c, out, None);
     }
     /// [`Kernel::corr_column`] plus ∂ρ/∂ηⱼ into `grad[j·len + i]` (len = `x.len()`).
     fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
-        let (len, np) = (x.len(), self.n_params());
-        let mut p = vec![0.0; x.dim];
-        let mut g = vec![0.0; np];
-        for i in 0..len {
-            for (k, pk) in p.iter_mut().enumerate() {
-                *pk = x.coord(k)[i];
-            }
-            out[i] = self.eval_grad(&p, c, &mut g);
+        pairwise_column(self, x, c, out, Some(grad));
+    }
+}
+
+/// The column forms by pairwise calls: the trait's defaults, and the fallback of an ARD kernel
+/// whose length scales do not match the points' dimension (paired as far as they go, as `eval`).
+fn pairwise_column<K: Kernel>(
+    k: &K,
+    x: Cols<'_>,
+    c: &[f64],
+    out: &mut [f64],
+    mut grad: Option<&mut [f64]>,
+) {
+    let (len, np) = (x.len(), k.n_params());
+    let mut p = vec![0.0; x.dim];
+    let mut g = vec![0.0; np];
+    for i in 0..len {
+        for (d, pd) in p.iter_mut().enumerate() {
+            *pd = x.coord(d)[i];
+        }
+        out[i] = k.eval_grad(&p, c, &mut g);
+        if let Some(gr) = grad.as_deref_mut() {
             for (j, gj) in g.iter().enumerate() {
-                grad[j * len + i] = *gj;
+                gr[j * len + i] = *gj;
             }
         }
     }
@@ -141,7 +149,15 @@ pub struct Cols<'a> {
 
 impl<'a> Cols<'a> {
     /// A view of all points of a dimension-major buffer of `dim` coordinates.
+    ///
+    /// # Panics
+    /// If `data.len()` is not a multiple of `dim` (a programming error: [`to_columns`] makes
+    /// such buffers).
     pub fn new(data: &'a [f64], dim: usize) -> Self {
+        assert!(
+            dim == 0 || data.len().is_multiple_of(dim),
+            "a dimension-major buffer holds dim values per point"
+        );
         let stride = data.len().checked_div(dim).unwrap_or(0);
         Self {
             data,
@@ -168,9 +184,13 @@ impl<'a> Cols<'a> {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-    /// Coordinate k of the points.
+    /// Number of coordinates per point.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    /// Coordinate k of the points (for kernels implemented outside this crate).
     #[inline(always)]
-    fn coord(&self, k: usize) -> &'a [f64] {
+    pub fn coord(&self, k: usize) -> &'a [f64] {
         let o = k * self.stride + self.start;
         &self.data[o..o + self.len]
     }
@@ -211,9 +231,9 @@ fn sq_dist_into(
         None => {
             for (k, &ck) in c.iter().enumerate().take(x.dim) {
                 let s = il(k);
-                let ck = ck * s;
                 for (o, &xv) in out.iter_mut().zip(x.coord(k)) {
-                    let t = xv * s - ck;
+                    // difference first, then scale: no cancellation for large coordinates
+                    let t = (xv - ck) * s;
                     *o += t * t;
                 }
             }
@@ -221,10 +241,9 @@ fn sq_dist_into(
         Some(pd) => {
             for (k, &ck) in c.iter().enumerate().take(x.dim) {
                 let s = il(k);
-                let ck = ck * s;
                 let pk = &mut pd[k * len..(k + 1) * len];
                 for ((o, p), &xv) in out.iter_mut().zip(pk.iter_mut()).zip(x.coord(k)) {
-                    let t = xv * s - ck;
+                    let t = (xv - ck) * s;
                     *p = t * t;
                     *o += t * t;
                 }
@@ -381,6 +400,10 @@ impl Kernel for ArdSquaredExponential {
         }
     }
     fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
+        if self.inv_l.len() != x.dim {
+            // a kernel built for another dimension: as `eval` does, pair what there is
+            return pairwise_column(self, x, c, out, None);
+        }
         pulp::Arch::new().dispatch(|| {
             sq_dist_into(x, c, &self.inv_l, out, None);
             for o in &mut out[..x.len()] {
@@ -389,6 +412,9 @@ impl Kernel for ArdSquaredExponential {
         });
     }
     fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
+        if self.inv_l.len() != x.dim {
+            return pairwise_column(self, x, c, out, Some(grad));
+        }
         let len = x.len();
         pulp::Arch::new().dispatch(|| {
             sq_dist_into(x, c, &self.inv_l, out, Some(grad));
@@ -661,6 +687,13 @@ mod tests {
     use super::*;
 
     #[test]
+    fn kmeans_of_nothing_is_nothing() {
+        assert!(crate::sparse::kmeans_pp(&[], 3, 4, 5, 0).is_empty());
+        assert!(crate::sparse::kmeans_pp(&[1.0, 2.0], 2, 0, 5, 0).is_empty());
+        assert!(crate::sparse::kmeans_pp(&[1.0, 2.0], 0, 3, 5, 0).is_empty());
+    }
+
+    #[test]
     fn exp_neg_matches_std_exp() {
         let mut worst: f64 = 0.0;
         for i in 0..=700_000 {
@@ -735,9 +768,16 @@ mod tests {
         let rows: Vec<f64> = (0..37 * dim)
             .map(|i| ((i * 7919) % 101) as f64 / 25.0 - 2.0 + if i > 100 { 60.0 } else { 0.0 })
             .collect();
-        let cols = to_columns(&rows, dim);
-        let x = Cols::new(&cols, dim).range(3, 31);
         let c = [0.4, -0.9, 1.3];
+        check_columns(&rows, dim, &c);
+        // far from the origin relative to ℓ: the difference must come before the scaling
+        let far: Vec<f64> = rows.iter().map(|v| v + 1e7).collect();
+        check_columns(&far, dim, &[1e7 + 0.4, 1e7 - 0.9, 1e7 + 1.3]);
+    }
+
+    fn check_columns(rows: &[f64], dim: usize, c: &[f64]) {
+        let cols = to_columns(rows, dim);
+        let x = Cols::new(&cols, dim).range(3, 31);
         for k in [
             AnyKernel::new(KernelKind::SquaredExponential, &[0.8]).unwrap(),
             AnyKernel::new(KernelKind::ArdSquaredExponential, &[0.5, 1.3, 2.0]).unwrap(),
@@ -747,12 +787,12 @@ mod tests {
             let mut v = vec![0.0; 31];
             let mut v2 = vec![0.0; 31];
             let mut g = vec![0.0; 31 * np];
-            k.corr_column(x, &c, &mut v);
-            k.corr_grad_column(x, &c, &mut v2, &mut g);
+            k.corr_column(x, c, &mut v);
+            k.corr_grad_column(x, c, &mut v2, &mut g);
             let mut gs = vec![0.0; np];
             for i in 0..31 {
                 let p = &rows[(3 + i) * dim..(4 + i) * dim];
-                let e = k.eval_grad(p, &c, &mut gs);
+                let e = k.eval_grad(p, c, &mut gs);
                 let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs().max(1e-300);
                 assert!(
                     close(v[i], e) && close(v2[i], e),

@@ -73,7 +73,7 @@
 //! | `subset_size` | 2000 | ≥ 2 | size of the active set for `SubsetOfData` (`fitrgp`'s `ActiveSetSize`) |
 //! | `active_set` | `Greedy` | `Random`, `Greedy` | how the subset is chosen |
 //! | `inducing` | `KMeans(256)` | `KMeans(m)`, `Given(points)` | inducing points of FITC / VFE |
-//! | `warm_start` | `Auto` | `Auto`, `Off`, `Subset(k)` | start the search from the optimum of a looser search on a seeded random subset ([`WarmStart`]; exact n ≥ 1500 → 500 points, sparse → max(10m, n/10)); the search on all data then runs to the usual tolerances |
+//! | `warm_start` | `Auto` | `Auto`, `Off`, `Subset(k)` | start the search from the optimum of a looser search on a seeded random subset ([`WarmStart`]; exact n ≥ 1500 → 500 points, sparse → k = max(10m, n/10) when n ≥ 4k); the search on all data then applies its usual stopping rules |
 //!
 //! # Semantics against MATLAB `fitrgp` and scikit-learn
 //!

@@ -207,6 +207,8 @@ pub(crate) struct Predictor {
     pub kernel: AnyKernel,
     /// Row-major centres Z (m·d).
     pub centers: Vec<f64>,
+    /// The centres dimension-major (for [`Kernel::corr_column`]); see [`Predictor::columns`].
+    pub centers_cols: Vec<f64>,
     pub dim: usize,
     pub weights: Vec<f64>,
     pub sigma_f2: f64,
@@ -222,6 +224,10 @@ pub(crate) struct Predictor {
 }
 
 impl Predictor {
+    /// The dimension-major copy of row-major centres, for `centers_cols`.
+    pub fn columns(centers: &[f64], dim: usize) -> Vec<f64> {
+        to_columns(centers, dim)
+    }
     fn m(&self) -> usize {
         self.weights.len()
     }
@@ -236,8 +242,7 @@ impl Predictor {
         let p = self.p();
         let b = x.len();
         // ρ: m×b column-major (column t = ρ(Z, x_t)), vectorized over the centres.
-        let zc = to_columns(&self.centers, self.dim);
-        let zc = Cols::new(&zc, self.dim);
+        let zc = Cols::new(&self.centers_cols, self.dim);
         let mut v = vec![0.0; m * b];
         for (t, col) in v.chunks_exact_mut(m).enumerate() {
             self.kernel.corr_column(zc, x.row(t), col);
@@ -660,6 +665,12 @@ impl TryFrom<Wire> for GpModel {
         let wp = w.predictor;
         let m = wp.weights.len();
         let p = w.beta.len();
+        if m == 0 {
+            return Err(GpError::Decode {
+                format: "model",
+                message: "the model has no centres".into(),
+            });
+        }
         if wp.dim == 0 || wp.centers.len() != m * wp.dim {
             return Err(GpError::Decode {
                 format: "model",
@@ -694,6 +705,7 @@ impl TryFrom<Wire> for GpModel {
         }
         let predictor = Predictor {
             kernel,
+            centers_cols: Predictor::columns(&wp.centers, wp.dim),
             centers: wp.centers,
             dim: wp.dim,
             weights: wp.weights,

@@ -100,8 +100,9 @@ impl Default for Inducing {
 ///
 /// A search on all data from the MATLAB-like defaults spends most of its evaluations getting
 /// near the optimum; the same likelihood on a seeded random subset gets there at a fraction of
-/// the cost. The search on all data then starts from the subset's optimum and runs to the same
-/// tolerances as without a warm start, so the result is a (local) optimum of the full
+/// the cost. The search on all data then starts from the subset's optimum with the same stopping
+/// rules as without a warm start (the relative-gradient rule is then relative to the gradient
+/// at the warm start, so in practice stricter), so the result is a (local) optimum of the full
 /// likelihood either way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]

@@ -62,9 +62,14 @@ const KMEANS_CHUNK: usize = 4096;
 /// Seeded k-means++ seeding followed by `iters` Lloyd iterations; returns m row-major centres.
 /// The distance scans run over points in the vectorized column layout; ties go to the lower
 /// centre index.
+///
+/// Returns no centres when there are no points, no dimensions or `m = 0`.
 pub fn kmeans_pp(x: &[f64], dim: usize, m: usize, iters: usize, seed: u64) -> Vec<f64> {
-    let n = x.len() / dim;
+    let n = x.len().checked_div(dim).unwrap_or(0);
     let m = m.min(n);
+    if m == 0 {
+        return Vec::new();
+    }
     let rows = Rows::new(x, dim);
     let xt = to_columns(x, dim);
     let xc = Cols::new(&xt, dim);
@@ -498,7 +503,6 @@ impl SparseProblem<'_> {
             grad_a: Vec::new(),
             grad_b: Vec::new(),
             penalty,
-            grad_penalty: Vec::new(),
             factors: None,
         };
         if grad {
@@ -579,6 +583,8 @@ impl SparseProblem<'_> {
         let pm = if marginal.is_some() { p } else { 0 };
         // B⁻¹ = L_m⁻ᵀ B̂⁻¹ L_m⁻¹
         let mut b_inv = inv(l_b, m);
+        // tr(B⁻¹K_m) = tr(B̂⁻¹) with the K_m of the factorization (jitter included).
+        let tr_bhat_inv: f64 = (0..m).map(|i| b_inv[i * m + i]).sum();
         linalg::solve_lower_t(l_m, m, &mut b_inv, m, Par::Seq);
         let mut t = vec![0.0; m * m];
         for i in 0..m {
@@ -825,11 +831,7 @@ impl SparseProblem<'_> {
                 false,
                 1.0,
             );
-            let mut km = vec![0.0; m * m];
-            linalg::gram_lower(kernel, self.z, &mut km);
-            linalg::symmetrize_from_lower(&mut km, m);
-            let tr_b_km: f64 = b_inv.iter().zip(&km).map(|(a, b)| a * b).sum();
-            sum_d = (n as f64 - m as f64 + tr_b_km) / lambda;
+            sum_d = (n as f64 - m as f64 + tr_bhat_inv) / lambda;
         }
         // G_mm (1/s part) = −wwᵀ/2 − ½ Σ cᵃᵢ WᵢWᵢᵀ;
         // G_mm (rest) = ½(K_m⁻¹ − B⁻¹) − ½ Σ cᵇᵢ WᵢWᵢᵀ − ½ W_T W_Tᵀ; contracted with ∂R_mm.
@@ -1026,6 +1028,7 @@ pub(crate) fn fit_sparse(
     } = fac.expect("factors were requested");
     let predictor = Predictor {
         kernel,
+        centers_cols: Predictor::columns(&z, data.dim()),
         centers: z,
         dim: data.dim(),
         weights: gamma,
@@ -1039,7 +1042,7 @@ pub(crate) fn fit_sparse(
     };
     Ok(GpModel {
         method: params.method,
-        beta_mode: core.beta_mode,
+        beta_mode: params.beta,
         lml: report.log_marginal_likelihood,
         hyper,
         n_train: data.n(),

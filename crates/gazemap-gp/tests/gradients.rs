@@ -10,6 +10,17 @@ use crate::util::synthetic;
 /// Perturbs (ln σf, ln ℓ…, ln σn) and compares the central difference (step 1e-5, error
 /// O(h²) ≈ 1e-10 relative) with the analytic gradient to 1e-6 relative to the largest entry.
 pub fn check_fd(params: GpParams, data: &TrainingData, h: &Hyperparameters, what: &str) {
+    check_fd_within(params, data, h, what, 1e-6);
+}
+
+/// [`check_fd`] with a given relative tolerance.
+pub fn check_fd_within(
+    params: GpParams,
+    data: &TrainingData,
+    h: &Hyperparameters,
+    what: &str,
+    rel: f64,
+) {
     let p = params.check().unwrap();
     let ev = p.log_marginal_likelihood(data, h).unwrap();
     let mut u = vec![h.sigma_f.ln()];
@@ -33,7 +44,7 @@ pub fn check_fd(params: GpParams, data: &TrainingData, h: &Hyperparameters, what
         um[j] -= step;
         let fd = (at(&up) - at(&um)) / (2.0 * step);
         assert!(
-            (fd - ev.gradient[j]).abs() <= 1e-6 * scale,
+            (fd - ev.gradient[j]).abs() <= rel * scale,
             "{what}: d/dθ[{j}] finite difference {fd:.10e} vs analytic {:.10e}",
             ev.gradient[j]
         );
@@ -146,4 +157,31 @@ fn sparse_gradients_match_finite_differences() {
             }
         }
     }
+}
+
+/// With inducing points that repeat (K_m singular up to jitter), the VFE gradient must
+/// differentiate the same jittered K_m that the value uses: its λ-derivative once missed
+/// jitter·tr(B⁻¹), ≈ ½ per repeated point (~4e-3 of the largest entry here). The tolerance,
+/// 2e-5 of the largest entry, is what the analytic gradient reaches with a K_m of condition
+/// ~1e10 (it goes through K_m⁻¹; finite differences with steps 1e-3 … 3e-6 agree with each
+/// other to 1e-6). FITC is left out: its Λᵢ = λ + 1 − Qᵢᵢ makes the value itself too noisy for
+/// finite differences at this conditioning.
+#[test]
+fn vfe_gradient_with_jitter_matches_finite_differences() {
+    let data = synthetic(60, 3, 0.1, 17);
+    let mut z = data.x_rows()[..10 * 3].to_vec();
+    z.extend_from_slice(&data.x_rows()[..3 * 3]); // three exact repeats
+    let params = GpParams::new()
+        .method(Method::Vfe)
+        .basis(Basis::Linear)
+        .inducing(Inducing::Given(z));
+    let h = hyper(KernelKind::SquaredExponential, 3);
+    let ev = params
+        .clone()
+        .check()
+        .unwrap()
+        .log_marginal_likelihood(&data, &h)
+        .unwrap();
+    assert!(ev.jitter > 0.0, "repeated inducing points need jitter");
+    check_fd_within(params, &data, &h, "VFE with jitter", 2e-5);
 }

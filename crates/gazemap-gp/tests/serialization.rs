@@ -132,6 +132,18 @@ fn wrong_format_version_and_garbage_are_errors() {
             supported: gazemap_gp::FORMAT_VERSION
         }
     );
+    // a model without centres is refused, not a panic at prediction
+    let mut empty: serde_json::Value = serde_json::from_str(&m.to_json()).unwrap();
+    for key in ["centers", "weights", "l"] {
+        empty["predictor"][key] = serde_json::Value::Array(Vec::new());
+    }
+    assert!(matches!(
+        GpModel::from_json(&empty.to_string()),
+        Err(GpError::Decode {
+            format: "model",
+            ..
+        })
+    ));
     assert!(matches!(
         GpModel::from_json("{"),
         Err(GpError::Decode { format: "json", .. })
