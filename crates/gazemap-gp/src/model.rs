@@ -578,6 +578,7 @@ mod length_scale_serde {
 }
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct WireHyper {
     sigma_f: f64,
     #[serde(with = "length_scale_serde")]
@@ -586,6 +587,7 @@ struct WireHyper {
 }
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct WirePredictor {
     dim: usize,
     /// Row-major centres.
@@ -599,7 +601,9 @@ struct WirePredictor {
 }
 
 /// The serialized layout (format version 2: version 1 had no warm-start fields in the report).
+/// Unknown keys are errors (usually typos), as in gazemap's other JSON files.
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Wire {
     format_version: u32,
     method: Method,

@@ -132,6 +132,13 @@ fn wrong_format_version_and_garbage_are_errors() {
             supported: gazemap_gp::FORMAT_VERSION
         }
     );
+    // an unknown key (a typo) is refused
+    let mut typo: serde_json::Value = serde_json::from_str(&m.to_json()).unwrap();
+    typo["hyperparameters"]["sigma_m"] = 0.1.into();
+    assert!(matches!(
+        GpModel::from_json(&typo.to_string()),
+        Err(GpError::Decode { .. })
+    ));
     // a model without centres is refused, not a panic at prediction
     let mut empty: serde_json::Value = serde_json::from_str(&m.to_json()).unwrap();
     for key in ["centers", "weights", "l"] {
