@@ -219,7 +219,29 @@ struct Forward {
     sum_log_lambda: f64,
 }
 
-impl SparseProblem<'_> {
+impl<'a> SparseProblem<'a> {
+    /// The problem of `data` for `params`: its design `h` (n×p), its points dimension-major
+    /// in `xt` ([`to_columns`]) and the inducing points `z` (row-major).
+    fn new(
+        params: &GpParams,
+        data: &'a TrainingData,
+        xt: &'a [f64],
+        h: &'a [f64],
+        p: usize,
+        z: &'a [f64],
+    ) -> Self {
+        SparseProblem {
+            x: data.rows(),
+            xc: Cols::new(xt, data.dim()),
+            y: data.y(),
+            h,
+            p,
+            z: Rows::new(z, data.dim()),
+            fitc: params.method == Method::Fitc,
+            beta_mode: params.beta,
+        }
+    }
+
     fn n(&self) -> usize {
         self.x.len()
     }
@@ -943,16 +965,7 @@ pub(crate) fn evaluate_at(
     let (h, p) = data.design(params.basis)?;
     let z = inducing_points(params, data)?;
     let xt = to_columns(data.x_rows(), data.dim());
-    let prob = SparseProblem {
-        x: data.rows(),
-        xc: Cols::new(&xt, data.dim()),
-        y: data.y(),
-        h: &h,
-        p,
-        z: Rows::new(&z, data.dim()),
-        fitc: params.method == Method::Fitc,
-        beta_mode: params.beta,
-    };
+    let prob = SparseProblem::new(params, data, &xt, &h, p, &z);
     Ok(prob.eval(kernel, lambda, true, false)?.0)
 }
 
@@ -966,16 +979,7 @@ pub(crate) fn fit_sparse(
     observer.on_event(&FitEvent::Stage("inducing points"));
     let z = inducing_points(params, data)?;
     let xt = to_columns(data.x_rows(), data.dim());
-    let prob = SparseProblem {
-        x: data.rows(),
-        xc: Cols::new(&xt, data.dim()),
-        y: data.y(),
-        h: &h,
-        p,
-        z: Rows::new(&z, data.dim()),
-        fitc: params.method == Method::Fitc,
-        beta_mode: params.beta,
-    };
+    let prob = SparseProblem::new(params, data, &xt, &h, p, &z);
     let eval = |k: &AnyKernel, lam: f64, g: bool| prob.eval(k, lam, g, false).map(|r| r.0);
     // Warm start: the same inducing points, a subset of the rows.
     let sub = warm_start_subset(params, data, Some(prob.m()));
@@ -987,13 +991,7 @@ pub(crate) fn fit_sparse(
         .as_ref()
         .zip(sub_design.as_ref())
         .zip(sub_xt.as_ref())
-        .map(|((d, (h, _)), xt)| SparseProblem {
-            x: d.rows(),
-            xc: Cols::new(xt, d.dim()),
-            y: d.y(),
-            h,
-            ..prob
-        });
+        .map(|((d, (h, p)), xt)| SparseProblem::new(params, d, xt, h, *p, &z));
     let sub_eval = |k: &AnyKernel, lam: f64, g: bool| {
         let pr = sub_prob.as_ref().expect("only called with a subset");
         pr.eval(k, lam, g, false).map(|r| r.0)
