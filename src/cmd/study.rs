@@ -88,6 +88,20 @@ pub enum PhaseArg {
     Driving,
 }
 
+/// What an evaluation measures, shared by `demo` and `evaluate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct MeasureArgs {
+    /// Region definition of the coverage.
+    #[arg(long, value_enum, default_value = "ellipse")]
+    pub region: RegionArg,
+    /// Training frames per fold that measure the train split (coverage, NLPD, angular
+    /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all
+    /// evaluated; the fits are not affected. The report gives the frames used and the binomial
+    /// standard error the sample implies (docs/model.md).
+    #[arg(long, value_name = "N|all", default_value_t = TrainSample::default(), value_parser = parse_train_sample)]
+    pub train_sample: TrainSample,
+}
+
 /// Options of the gaze model shared by `demo`, `evaluate` and `train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
@@ -181,15 +195,8 @@ pub struct DemoArgs {
     pub seed: Option<u64>,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Region definition of the coverage.
-    #[arg(long, value_enum, default_value = "ellipse")]
-    pub region: RegionArg,
-    /// Training frames per fold that measure the train split (coverage, NLPD, angular
-    /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all
-    /// evaluated; the fits are not affected. The report gives the frames used and the binomial
-    /// standard error the sample implies (docs/model.md).
-    #[arg(long, value_name = "N|all", default_value_t = TrainSample::default(), value_parser = parse_train_sample)]
-    pub train_sample: TrainSample,
+    #[command(flatten)]
+    pub measure: MeasureArgs,
 }
 
 /// Leave-one-driver-out evaluation of the gaze model on recorded (or simulated) frames.
@@ -226,15 +233,8 @@ pub struct EvaluateArgs {
     pub phase: Vec<PhaseArg>,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Region definition of the coverage.
-    #[arg(long, value_enum, default_value = "ellipse")]
-    pub region: RegionArg,
-    /// Training frames per fold that measure the train split (coverage, NLPD, angular
-    /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all
-    /// evaluated; the fits are not affected. The report gives the frames used and the binomial
-    /// standard error the sample implies (docs/model.md).
-    #[arg(long, value_name = "N|all", default_value_t = TrainSample::default(), value_parser = parse_train_sample)]
-    pub train_sample: TrainSample,
+    #[command(flatten)]
+    pub measure: MeasureArgs,
     /// Fold of Fig. 5: index of the held-out driver in sorted order.
     #[arg(long, value_name = "K", default_value_t = 0)]
     pub figure_fold: usize,
@@ -537,9 +537,9 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     let options = EvaluationOptions {
         model: params,
         phases: None,
-        region: args.region.kind(),
+        region: args.measure.region.kind(),
         figure_fold: 0,
-        train_sample: args.train_sample,
+        train_sample: args.measure.train_sample,
     };
     let (evaluation, mut written) =
         evaluate_and_write(&records, study.markers(), &options, &args.out)?;
@@ -558,9 +558,9 @@ pub fn evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
     let options = EvaluationOptions {
         model: params,
         phases: phases_of(&args.phase),
-        region: args.region.kind(),
+        region: args.measure.region.kind(),
         figure_fold: args.figure_fold,
-        train_sample: args.train_sample,
+        train_sample: args.measure.train_sample,
     };
     let (evaluation, written) = evaluate_and_write(&records, &markers, &options, &args.out)
         .with_context(|| format!("evaluating {}", args.frames.display()))?;
