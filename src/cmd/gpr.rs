@@ -197,6 +197,7 @@ struct Columns {
 const BINARY_MAGIC: &[u8; 12] = b"gazemap-gpr\0";
 
 fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
+    gazemap_formats::check_output(&args.out, &[&args.data])?;
     let mut names: Vec<&str> = args.x.iter().map(String::as_str).collect();
     if names.contains(&args.y.as_str()) {
         return Err(UsageError(format!("--y {:?} is also one of the --x columns", args.y)).into());
@@ -412,6 +413,7 @@ fn load_model(path: &Path) -> anyhow::Result<(GpModel, Columns)> {
 }
 
 fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
+    gazemap_formats::check_output(&args.out, &[&args.model, &args.data])?;
     if !(args.alpha > 0.0 && args.alpha < 1.0) {
         bail!(UsageError(format!(
             "--alpha {} must be in (0, 1)",

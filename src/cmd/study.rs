@@ -570,6 +570,7 @@ pub fn evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
 
 /// Runs `gazemap train`.
 pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
+    gazemap_formats::check_output(&args.out, &[&args.frames, &args.markers])?;
     let params = args.model.params()?;
     let (records, markers) = read_inputs(&args.frames, &args.markers)?;
     let bar = spinner("fitting");
@@ -591,13 +592,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("training on {}", args.frames.display()))?;
     bar.finish_and_clear();
     let bytes = model.to_bytes();
-    write_atomic(&args.out, |w| {
-        w.write_all(&bytes).map_err(|source| FormatError::Io {
-            path: args.out.clone(),
-            action: "cannot write",
-            source,
-        })
-    })?;
+    gazemap_formats::write_bytes_atomic(&args.out, &bytes)?;
     let mut stdout = std::io::stdout().lock();
     for (phase, m) in model.phases() {
         writeln!(
@@ -620,6 +615,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
 /// Runs `gazemap predict`: reads the frames, feeds them to the library's stream predictor and
 /// writes its records.
 pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
+    gazemap_formats::check_output(&args.out, &[&args.model, &args.frames])?;
     let options = PredictOptions {
         region: args.region.kind(),
         level: args.level,

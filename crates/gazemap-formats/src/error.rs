@@ -120,6 +120,26 @@ pub enum FormatError {
         /// Why it is rejected.
         reason: String,
     },
+    /// An output path that must not be written (a directory, a dangling symbolic link).
+    #[error("{}: cannot write the output there: it {reason}", path.display())]
+    BadOutput {
+        /// The output path.
+        path: PathBuf,
+        /// Why it is refused.
+        reason: String,
+    },
+    /// An output is the same file as an input: writing it would destroy the input.
+    #[error(
+        "{}: the output is the same file as the input {}; write the output elsewhere",
+        output.display(),
+        input.display()
+    )]
+    OutputIsInput {
+        /// The output path as given.
+        output: PathBuf,
+        /// The input path as given.
+        input: PathBuf,
+    },
     /// The kind of a file could not be recognised (for `formats check`).
     #[error("{}: {reason}", path.display())]
     UnknownKind {
@@ -143,7 +163,9 @@ impl FormatError {
             | Self::DuplicateColumn { path, .. }
             | Self::CsvRecord { path, .. }
             | Self::BadField { path, .. }
+            | Self::BadOutput { path, .. }
             | Self::UnknownKind { path, .. } => path,
+            Self::OutputIsInput { output, .. } => output,
         }
     }
 

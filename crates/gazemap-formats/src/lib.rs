@@ -9,7 +9,8 @@
 //!   error and the stream goes on. [`read_frames`] collects a whole file.
 //! - [`MarkerSet`], [`CameraFile`], [`Headband`]: `read` / `parse` / `write`.
 //! - [`check_file`] recognises any of them and validates it (`gazemap formats check`).
-//! - [`write_atomic`] for any other output.
+//! - [`write_atomic`] for any other output (the rules of how outputs are written are in its
+//!   module); [`check_output`] before a command overwrites one of its inputs.
 //!
 //! ```
 //! use gazemap_formats::{FramesReader, FormatError};
@@ -39,7 +40,7 @@ mod markers;
 mod pose_json;
 mod table;
 
-pub use atomic::{write_atomic, write_text_atomic};
+pub use atomic::{check_output, write_atomic, write_bytes_atomic, write_text_atomic};
 pub use camera::{CAMERA_SCHEMA, CameraFile};
 pub use check::{CheckedFile, check_file};
 pub use error::{FormatError, Location};

@@ -1,0 +1,244 @@
+//! How the binary writes its outputs, through the real executable: an output that is one of the
+//! inputs is refused (exit 2, the input untouched), whatever the spelling of its path; an
+//! output in a missing directory is refused before any work; a special file (a device node
+//! created here, never one of the machine's) is written into, not replaced; a symbolic link
+//! stays a link; an existing file keeps its mode. The rules are in docs/formats.md, "How
+//! outputs are written".
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn gazemap(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gazemap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A small regression data set for `gpr fit` (fits in milliseconds).
+fn write_data(path: &Path) {
+    let mut text = String::from("x,y\n");
+    for i in 0..30 {
+        let x = f64::from(i) * 0.2;
+        text.push_str(&format!("{x},{}\n", x.sin()));
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+fn assert_refused_as_input(o: &Output, input: &Path, before: &[u8]) {
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(o));
+    assert!(
+        stderr(o).contains("is the same file as the input"),
+        "{}",
+        stderr(o)
+    );
+    assert_eq!(
+        std::fs::read(input).unwrap(),
+        before,
+        "the input was changed"
+    );
+}
+
+#[test]
+fn an_output_that_is_an_input_is_refused_in_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_data(&d.join("g.csv"));
+    let before = std::fs::read(d.join("g.csv")).unwrap();
+    // gpr fit: the same string, and another spelling of the same file.
+    for out in ["g.csv", "./g.csv"] {
+        let o = gazemap(
+            d,
+            &[
+                "gpr", "fit", "--data", "g.csv", "--x", "x", "--y", "y", "--out", out,
+            ],
+        );
+        assert_refused_as_input(&o, &d.join("g.csv"), &before);
+    }
+    // A hard link to the data is the same file too.
+    std::fs::hard_link(d.join("g.csv"), d.join("link.csv")).unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "fit", "--data", "g.csv", "--x", "x", "--y", "y", "--out", "link.csv",
+        ],
+    );
+    assert_refused_as_input(&o, &d.join("g.csv"), &before);
+    // gpr predict: over its data and over its model.
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "fit", "--data", "g.csv", "--x", "x", "--y", "y", "--out", "m.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let model = std::fs::read(d.join("m.json")).unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "predict", "--model", "m.json", "--data", "g.csv", "--out", "g.csv",
+        ],
+    );
+    assert_refused_as_input(&o, &d.join("g.csv"), &before);
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "predict", "--model", "m.json", "--data", "g.csv", "--out", "m.json",
+        ],
+    );
+    assert_refused_as_input(&o, &d.join("m.json"), &model);
+    // train and predict: over the frames, the markers, the model.
+    std::fs::write(d.join("F.csv"), "frames").unwrap();
+    std::fs::write(d.join("M.json"), "markers").unwrap();
+    for (args, input) in [
+        (
+            vec![
+                "train",
+                "--frames",
+                "F.csv",
+                "--markers",
+                "M.json",
+                "--out",
+                "F.csv",
+            ],
+            "F.csv",
+        ),
+        (
+            vec![
+                "train",
+                "--frames",
+                "F.csv",
+                "--markers",
+                "M.json",
+                "--out",
+                "./M.json",
+            ],
+            "M.json",
+        ),
+        (
+            vec![
+                "predict", "--model", "m.json", "--frames", "F.csv", "--out", "F.csv",
+            ],
+            "F.csv",
+        ),
+        (
+            vec![
+                "predict", "--model", "m.json", "--frames", "F.csv", "--out", "m.json",
+            ],
+            "m.json",
+        ),
+    ] {
+        let before = std::fs::read(d.join(input)).unwrap();
+        let o = gazemap(d, &args);
+        assert_refused_as_input(&o, &d.join(input), &before);
+    }
+}
+
+#[test]
+fn an_output_in_a_missing_directory_is_refused_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_data(&d.join("g.csv"));
+    let o = gazemap(
+        d,
+        &[
+            "gpr",
+            "fit",
+            "--data",
+            "g.csv",
+            "--x",
+            "x",
+            "--y",
+            "y",
+            "--out",
+            "no/such/m.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not a directory"), "{}", stderr(&o));
+    // An output that is a directory.
+    std::fs::create_dir(d.join("out")).unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "fit", "--data", "g.csv", "--x", "x", "--y", "y", "--out", "out",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is a directory"), "{}", stderr(&o));
+}
+
+#[cfg(unix)]
+#[test]
+fn special_files_links_and_modes_survive_an_output() {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_data(&d.join("g.csv"));
+    let fit = |out: &str| {
+        gazemap(
+            d,
+            &[
+                "gpr", "fit", "--data", "g.csv", "--x", "x", "--y", "y", "--out", out,
+            ],
+        )
+    };
+    // A device node of our own (the null device's numbers), where the machine allows it
+    // (root): it must stay a device, not become a regular file.
+    let made = Command::new("mknod")
+        .args([d.join("null").to_str().unwrap(), "c", "1", "3"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if made {
+        let o = fit("null");
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let kind = std::fs::symlink_metadata(d.join("null"))
+            .unwrap()
+            .file_type();
+        assert!(kind.is_char_device(), "the device node was replaced");
+    } else {
+        eprintln!("mknod is not permitted here: the device case is not run");
+    }
+    // A symbolic link: the file it points to is written, the link stays a link.
+    std::fs::write(d.join("real.json"), "old").unwrap();
+    std::os::unix::fs::symlink("real.json", d.join("link.json")).unwrap();
+    let o = fit("link.json");
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        std::fs::symlink_metadata(d.join("link.json"))
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    assert!(
+        std::fs::read_to_string(d.join("real.json"))
+            .unwrap()
+            .contains("sigma_f")
+    );
+    // An existing private file keeps its mode.
+    std::fs::write(d.join("private.json"), "old").unwrap();
+    std::fs::set_permissions(
+        d.join("private.json"),
+        std::fs::Permissions::from_mode(0o600),
+    )
+    .unwrap();
+    let o = fit("private.json");
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mode = std::fs::metadata(d.join("private.json"))
+        .unwrap()
+        .permissions()
+        .mode();
+    assert_eq!(mode & 0o777, 0o600);
+    // No temporary file is left anywhere.
+    let hidden: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
+}
