@@ -317,6 +317,7 @@ impl TagDetector for AprilTagDetector {
                 ),
             });
         }
+        check_c_limits(&self.params, region.width, region.height)?;
         let full_width = image.width() as usize;
         let src = image.as_raw();
         let buffer = self.buffer(region.width, region.height)?;
@@ -350,6 +351,58 @@ impl TagDetector for AprilTagDetector {
         sort_detections(&mut detections);
         Ok(detections)
     }
+}
+
+/// The size of the image the C library segments at decimation `decimate`, as its
+/// `image_u8_decimate` computes it (3.2.0): `⌊2w/3⌋` at 1.5, else `1 + ⌊(w − 1)/⌊d⌋⌋`.
+fn decimated_len(len: u32, decimate: f32) -> u32 {
+    if decimate <= 1.0 {
+        len
+    } else if decimate == 1.5 {
+        len / 3 * 2
+    } else {
+        1 + (len.saturating_sub(1)) / (decimate as u32)
+    }
+}
+
+/// Refuses what the C library would crash on or read out of bounds for (measured on the
+/// bundled 3.2.0; `issue 17` regression tests in `tests/bad_input.rs`): a segmentation image
+/// less than 3 pixels high or wide (segmentation fault for 2 rows or fewer, after decimation),
+/// and a segmentation blur whose kernel (`4|σ|` pixels, made odd) does not fit in it (its 1-D
+/// convolution then writes before the row it convolves).
+fn check_c_limits(params: &DetectorParams, width: u32, height: u32) -> Result<(), VisionError> {
+    let (w, h) = (
+        decimated_len(width, params.decimate),
+        decimated_len(height, params.decimate),
+    );
+    if w < 3 || h < 3 {
+        return Err(VisionError::InvalidParameter {
+            name: "image",
+            value: format!("{width}×{height}"),
+            reason: if params.decimate > 1.0 {
+                format!(
+                    "decimation {} leaves {w}×{h} pixels; the detector needs at least 3×3: \
+                     decimate less",
+                    params.decimate
+                )
+            } else {
+                "the detector needs an image of at least 3×3 pixels".to_owned()
+            },
+        });
+    }
+    let kernel = ((4.0 * params.blur_sigma.abs()) as u32) | 1;
+    if kernel > 1 && kernel > w.min(h) {
+        return Err(VisionError::InvalidParameter {
+            name: "blur_sigma",
+            value: params.blur_sigma.to_string(),
+            reason: format!(
+                "its kernel ({kernel} px) does not fit in the {w}×{h} segmentation image: \
+                 |σ| must be at most {:.2}",
+                (w.min(h) as f32) / 4.0
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Sorts by id, then by centre `u`, then `v`.

@@ -4,6 +4,7 @@
 
 mod support;
 
+mod bad_input;
 mod conventions;
 mod headband;
 mod tracking;

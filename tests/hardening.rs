@@ -1,4 +1,5 @@
-//! How the binary writes its outputs, through the real executable: an output that is one of the
+//! Hardening regressions through the real executable (issue 17): inputs the AprilTag C library
+//! would crash on exit 2 with a message; and how the binary writes its outputs: an output that is one of the
 //! inputs is refused (exit 2, the input untouched), whatever the spelling of its path; an
 //! output in a missing directory is refused before any work; a special file (a device node
 //! created here, never one of the machine's) is written into, not replaced; a symbolic link
@@ -241,4 +242,44 @@ fn special_files_links_and_modes_survive_an_output() {
         .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         .collect();
     assert!(hidden.is_empty(), "{hidden:?}");
+}
+
+/// A binary PGM of `width × height` pixels of a fixed pattern.
+fn write_pgm(path: &Path, width: u32, height: u32) {
+    let mut bytes = format!("P5\n{width} {height}\n255\n").into_bytes();
+    bytes.extend((0..width * height).map(|i| (i * 37 % 251) as u8));
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn tags_detect_refuses_what_would_crash_the_c_library() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (w, h) in [(2, 2), (100, 1), (100, 2)] {
+        let name = format!("tiny_{w}x{h}.pgm");
+        write_pgm(&d.join(&name), w, h);
+        let o = gazemap(d, &["tags", "detect", &name]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("at least 3×3"), "{}", stderr(&o));
+    }
+    write_pgm(&d.join("frame.pgm"), 640, 480);
+    let o = gazemap(d, &["tags", "detect", "frame.pgm", "--decimate", "300"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("decimate less"), "{}", stderr(&o));
+    let o = gazemap(d, &["tags", "detect", "frame.pgm", "--blur", "1000"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("must be at most 120"), "{}", stderr(&o));
+    let o = gazemap(
+        d,
+        &[
+            "tags",
+            "detect",
+            "frame.pgm",
+            "--decimate",
+            "2",
+            "--blur",
+            "0.8",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
 }
