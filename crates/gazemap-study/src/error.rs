@@ -62,7 +62,7 @@ pub enum StudyError {
     },
     /// A head-pose parameter does not vary, so Eq. 1 would divide by zero.
     #[error(
-        "driver {driver}, {phase}: {parameter} has standard deviation {sd} over {frames} frames; \
+        "driver {driver}, {phase}: {parameter} does not vary (standard deviation {sd:.3e} over {frames} frames); \
          Eq. 1 cannot scale it"
     )]
     DegenerateStats {

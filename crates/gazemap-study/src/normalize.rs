@@ -154,6 +154,17 @@ impl PoseStats {
         })
     }
 
+    /// The first parameter that does not vary: its σ is not above round-off
+    /// (`σ ≤ 1e-9 · max(1, |μ|)`, metres or radians; a measured head pose varies by 1e-4 or
+    /// more), so Eq. 1 would divide by (nearly) zero. A constant column's σ computes to ~1e-18,
+    /// not 0, which is why an exact-zero test is not enough (issue 17, defect 4).
+    pub fn degenerate_parameter(&self) -> Option<usize> {
+        (0..6).find(|&i| {
+            let floor = 1e-9 * self.mean[i].abs().max(1.0);
+            !(self.sd[i] > floor && self.sd[i].is_finite())
+        })
+    }
+
     /// Eq. 1: `(x − μ) / σ` for each parameter.
     pub fn normalize(&self, pose: &HeadPose) -> [f64; 6] {
         let x = pose.to_array();
@@ -222,7 +233,7 @@ pub fn group_stats<'a>(
                     );
                 }
             };
-            let result = match s.sd.iter().position(|&sd| !(sd > 0.0 && sd.is_finite())) {
+            let result = match s.degenerate_parameter() {
                 Some(i) => Err(StudyError::DegenerateStats {
                     driver: driver.clone(),
                     phase,

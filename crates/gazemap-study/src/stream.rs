@@ -135,14 +135,12 @@ impl RunningStats {
         if self.n < 2 {
             return None;
         }
-        let sd = self.m2.map(|m| (m / (self.n - 1) as f64).sqrt());
-        sd.iter()
-            .all(|s| *s > 0.0 && s.is_finite())
-            .then_some(PoseStats {
-                mean: self.mean,
-                sd,
-                frames: self.n,
-            })
+        let stats = PoseStats {
+            mean: self.mean,
+            sd: self.m2.map(|m| (m / (self.n - 1) as f64).sqrt()),
+            frames: self.n,
+        };
+        stats.degenerate_parameter().is_none().then_some(stats)
     }
 }
 

@@ -259,6 +259,29 @@ fn unusable_data_give_clear_errors() {
         "{err}"
     );
     assert!(err.to_string().contains("roll"));
+    // Regression, issue 17 defect 4: a constant x_m of 0.05 over 7 frames has a round-off σ
+    // (the mean is 0.05 − 6.9e-18), not 0; it panicked in the Eq. 1 marker mapping. It is the
+    // same degenerate parameter.
+    let p = |i: u32| {
+        HeadPose::new(
+            Vector3::new(0.05, 0.10 + 0.01 * f64::from(i), 0.70),
+            EulerAngles::new(0.10, 0.30 + 0.02 * f64::from(i), 0.01 * f64::from(i)),
+        )
+    };
+    let frames: Vec<_> = (0..7)
+        .map(|i| record("d01", Phase::Parked, i, Some(1), p(i as u32)))
+        .collect();
+    let err = Normalizer::fit(&frames, NormalizationOptions::paper()).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            StudyError::DegenerateStats {
+                parameter: "x_m",
+                ..
+            }
+        ),
+        "{err}"
+    );
     // A driver without statistics, and a target that is not a marker.
     let frames = two_frames();
     let n = Normalizer::fit(&frames, NormalizationOptions::paper()).unwrap();
