@@ -114,6 +114,26 @@ pub enum GpError {
         /// What the valid range is.
         reason: &'static str,
     },
+    /// An exact factorization would need more memory than [`crate::EXACT_MEMORY_LIMIT_BYTES`]:
+    /// refused before allocating (an allocation that large aborts the process instead of
+    /// failing).
+    #[error(
+        "an exact GP on {n} points needs about {:.1} GB (two dense {n}×{n} matrices), more than \
+         the limit of {:.1} GB: use a sparse method (VFE or FITC) or a subset of at most \
+         {max_points} points",
+        *bytes as f64 / 1e9,
+        *limit as f64 / 1e9
+    )]
+    TooLarge {
+        /// Number of points of the exact problem.
+        n: usize,
+        /// Estimated bytes.
+        bytes: u64,
+        /// The limit, bytes.
+        limit: u64,
+        /// The largest exact problem within the limit.
+        max_points: usize,
+    },
     /// The requested combination of options is not supported.
     #[error("unsupported configuration: {0}")]
     Unsupported(String),
@@ -165,6 +185,7 @@ impl GpError {
             | GpError::RankDeficientBasis { .. }
             | GpError::DuplicatePoints { .. }
             | GpError::InvalidParameter { .. }
+            | GpError::TooLarge { .. }
             | GpError::Unsupported(_)
             | GpError::BasisRowsRequired { .. }
             | GpError::Decode { .. }

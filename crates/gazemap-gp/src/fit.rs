@@ -520,11 +520,36 @@ pub(crate) fn choose_hyperparameters(
     })
 }
 
+/// The most memory an exact fit may ask for its dense `n × n` matrices (the kernel matrix and
+/// its factor), bytes: 16 GiB, so an exact GP of up to 32 768 points. Beyond it the fit is
+/// refused with [`GpError::TooLarge`] before anything is allocated (an allocation the system
+/// cannot satisfy aborts the process).
+pub const EXACT_MEMORY_LIMIT_BYTES: u64 = 16 << 30;
+
+/// Refuses an exact problem of `n` points whose dense matrices exceed
+/// [`EXACT_MEMORY_LIMIT_BYTES`].
+fn check_exact_size(n: usize) -> Result<()> {
+    let bytes = 2u64
+        .saturating_mul(n as u64)
+        .saturating_mul(n as u64)
+        .saturating_mul(8);
+    if bytes > EXACT_MEMORY_LIMIT_BYTES {
+        return Err(GpError::TooLarge {
+            n,
+            bytes,
+            limit: EXACT_MEMORY_LIMIT_BYTES,
+            max_points: ((EXACT_MEMORY_LIMIT_BYTES / 16) as f64).sqrt() as usize,
+        });
+    }
+    Ok(())
+}
+
 fn fit_exact(
     params: &GpParams,
     data: &TrainingData,
     observer: &mut dyn FitObserver,
 ) -> Result<GpModel> {
+    check_exact_size(data.n())?;
     let (h, p) = data.design(params.basis)?;
     let prob = ExactProblem {
         x: data.rows(),

@@ -112,7 +112,7 @@ pub(crate) mod sparse;
 pub use data::{Basis, TrainingData};
 pub use error::{GpError, Result};
 pub use faer;
-pub use fit::LmlEvaluation;
+pub use fit::{EXACT_MEMORY_LIMIT_BYTES, LmlEvaluation};
 pub use kernel::{
     AnyKernel, ArdSquaredExponential, Cols, Kernel, KernelKind, Matern52, SquaredExponential,
     to_columns,

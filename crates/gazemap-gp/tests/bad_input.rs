@@ -213,3 +213,37 @@ fn rank_deficient_user_basis() {
         .unwrap();
     assert_eq!(e, GpError::RankDeficientBasis { minor: 1 });
 }
+
+/// Regression, issue 17 defect 5: an exact GP on 65 000 rows aborted the process on a 34 GB
+/// allocation; it is now refused before allocating, with the size and the remedy, and so is a
+/// subset of data that large. The largest exact problem within 16 GiB is 32 768 points.
+#[test]
+fn an_exact_problem_too_large_for_memory_is_refused_before_allocating() {
+    let n = 65_000;
+    let x: Vec<f64> = (0..n).map(|i| i as f64 * 1e-3).collect();
+    let y: Vec<f64> = x.iter().map(|v| v.sin()).collect();
+    let data = TrainingData::from_rows(x, 1, y).unwrap();
+    let e = GpParams::new().check().unwrap().fit(&data).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            GpError::TooLarge {
+                n: 65_000,
+                max_points: 32_768,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.is_bad_input());
+    let text = e.to_string();
+    assert!(text.contains("67.6 GB") && text.contains("VFE"), "{text}");
+    let e = GpParams::new()
+        .method(gazemap_gp::Method::SubsetOfData)
+        .subset_size(40_000)
+        .check()
+        .unwrap()
+        .fit(&data)
+        .unwrap_err();
+    assert!(matches!(e, GpError::TooLarge { n: 40_000, .. }), "{e}");
+}
