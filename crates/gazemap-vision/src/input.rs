@@ -115,6 +115,10 @@ pub enum Y4mChroma {
     C444Alpha,
 }
 
+/// The largest frame side a YUV4MPEG2 header may give, pixels (16K video; a frame buffer
+/// of at most 16384² · 3 bytes).
+pub const MAX_Y4M_SIDE: u32 = 16384;
+
 /// A YUV4MPEG2 stream reader (8-bit samples).
 #[derive(Debug)]
 pub struct Y4mReader<R: BufRead> {
@@ -164,6 +168,13 @@ impl<R: BufRead> Y4mReader<R> {
                             "{field}: the frame size must be a positive integer"
                         ))
                     })?;
+                    // A header sizes every frame buffer: bound it before allocating (a
+                    // `W1000000 H1000000` header aborted on a terabyte allocation).
+                    if n > MAX_Y4M_SIDE {
+                        return Err(bad(format!(
+                            "{field}: frames larger than {MAX_Y4M_SIDE} pixels a side are not supported"
+                        )));
+                    }
                     if key == "W" {
                         width = Some(n);
                     } else {
@@ -439,6 +450,11 @@ mod tests {
             ("YUV4MPEG2 W2 H2 C420p10", "C420p10 is not supported"),
             ("YUV4MPEG2 W2 H2 It", "interlaced"),
             ("YUV4MPEG2 W2 H2 F30", "frame rate"),
+            // Regression, issue 17 defect 5: this header aborted on a 1.5 TB allocation.
+            (
+                "YUV4MPEG2 W1000000 H1000000",
+                "W1000000: frames larger than 16384",
+            ),
         ] {
             let bytes = format!("{header}\n");
             let err = Y4mReader::new(bytes.as_bytes()).unwrap_err();

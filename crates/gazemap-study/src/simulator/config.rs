@@ -621,9 +621,45 @@ impl Config {
                 ),
             ));
         }
+        let frames = self.estimated_frames();
+        if !(frames <= MAX_SIMULATED_FRAMES as f64) {
+            return Err(invalid(
+                "drivers.count × study.looks_per_marker × study.frame_rate_hz",
+                format!(
+                    "{} × {} × {}",
+                    self.drivers.count, s.looks_per_marker, s.frame_rate_hz
+                ),
+                format!(
+                    "the study would simulate about {frames:.3e} frames, more than the \
+                     {MAX_SIMULATED_FRAMES} a run may hold in memory: lower one of them"
+                ),
+            ));
+        }
         Ok(())
     }
+
+    /// An upper estimate of the number of frames the study simulates: per driver and phase,
+    /// every look at its longest (road time, a 120° head turn, the longest fixation), at the
+    /// frame rate. For the default study it is 1.46 times what it simulates.
+    pub fn estimated_frames(&self) -> f64 {
+        let t = self.coordination.timing;
+        let turn_s = t.head_base_s + 120.0 * t.head_per_deg_s;
+        let looks = self.car.markers.len() as f64 * f64::from(self.study.looks_per_marker);
+        let per_driver: f64 = [&self.phases.parked, &self.phases.driving]
+            .iter()
+            .map(|p| {
+                (looks * (p.between_looks_s.max + turn_s + p.fixation_s.max)
+                    + p.between_looks_s.max)
+                    * self.study.frame_rate_hz
+            })
+            .sum();
+        f64::from(self.drivers.count) * per_driver
+    }
 }
+
+/// The most frames a simulation may produce (about 3 GB of records in memory; 50 times the
+/// default study). A configuration beyond it is refused before anything is allocated.
+pub const MAX_SIMULATED_FRAMES: u64 = 20_000_000;
 
 /// Lays `over` onto `base`: tables merge key by key, any other value replaces.
 fn merge(base: &mut toml::Table, over: toml::Table) {
@@ -852,11 +888,31 @@ mod tests {
             ),
             ("[measurement]\ndrop_rate = 1.0\n", "measurement.drop_rate"),
             ("[study]\nframe_rate_hz = 0.0\n", "study.frame_rate_hz"),
+            // Regression, issue 17 defect 5: these aborted on allocation (or grew to 15 GB).
+            (
+                "[study]\nframe_rate_hz = 1e9\n",
+                "drivers.count × study.looks_per_marker × study.frame_rate_hz",
+            ),
+            (
+                "[drivers]\ncount = 4000000000\n",
+                "drivers.count × study.looks_per_marker × study.frame_rate_hz",
+            ),
         ] {
             match Config::from_toml_str(text, "x") {
                 Err(StudyError::InvalidConfig { key: k, .. }) => assert_eq!(k, key, "{text}"),
                 other => panic!("{text}: expected InvalidConfig, got {other:?}"),
             }
         }
+    }
+
+    /// The frame estimate that bounds a study is an upper estimate of the default study's
+    /// 383 627 frames (`gazemap simulate`, seed 2017), and not a loose one.
+    #[test]
+    fn the_frame_estimate_bounds_the_default_study_closely() {
+        let estimate = Config::default().estimated_frames();
+        assert!(
+            (383_627.0..2.0 * 383_627.0).contains(&estimate),
+            "{estimate}"
+        );
     }
 }
