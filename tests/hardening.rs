@@ -283,3 +283,86 @@ fn tags_detect_refuses_what_would_crash_the_c_library() {
     );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
 }
+
+/// Regressions of issue 17, defect 8: wrong exit codes and silent acceptance.
+#[test]
+fn bad_inputs_that_were_exit_1_or_accepted_are_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A PNG given as the markers file: bad input (exit 2) located at its first non-UTF-8 byte.
+    let png = [
+        0x89u8, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A, 0, 0, 0, 13,
+    ];
+    std::fs::write(d.join("markers.png"), png).unwrap();
+    std::fs::write(d.join("F.csv"), "frames").unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "train",
+            "--frames",
+            "F.csv",
+            "--markers",
+            "markers.png",
+            "--out",
+            "m.gzm",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("markers.png:1:1: not UTF-8 text"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d.join("m.gzm").exists());
+    // An empty driver id would write a CSV that `formats check` rejects.
+    let o = gazemap(
+        d,
+        &[
+            "headpose",
+            "--frames",
+            "-",
+            "--camera",
+            "c.json",
+            "--headband",
+            "h.json",
+            "--out",
+            "h.csv",
+            "--driver",
+            "",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--driver is empty"), "{}", stderr(&o));
+    assert!(!d.join("h.csv").exists());
+    // A Fig. 5 fold that no phase has was silently replaced by another one.
+    std::fs::write(
+        d.join("small.toml"),
+        "[study]\nlooks_per_marker = 1\n[drivers]\ncount = 3\nmale = 2\n",
+    )
+    .unwrap();
+    let o = gazemap(d, &["simulate", "--config", "small.toml", "--out", "sim"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = gazemap(
+        d,
+        &[
+            "evaluate",
+            "--frames",
+            "sim/frames.csv",
+            "--markers",
+            "sim/markers.json",
+            "--out",
+            "eval",
+            "--inducing",
+            "16",
+            "--figure-fold",
+            "99",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("has 3 drivers: the fold is 0 to 2"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d.join("eval").join("table1.md").exists());
+}

@@ -360,6 +360,12 @@ const MAX_NOTES: usize = 20;
 /// Estimates the head pose of every frame and writes the head-pose CSV. Exit code 2 if any
 /// frame could not be read.
 pub fn headpose(args: &HeadposeArgs) -> anyhow::Result<ExitCode> {
+    if args.driver.trim().is_empty() {
+        return Err(UsageError(
+            "--driver is empty: it names the driver in every row of the CSV".to_owned(),
+        )
+        .into());
+    }
     gazemap_formats::check_output(&args.out, &[&args.frames, &args.camera, &args.headband])?;
     if let Some(fps) = args.fps
         && !(fps.is_finite() && fps > 0.0)

@@ -19,12 +19,30 @@ pub(crate) struct JsonDoc<'a> {
     pub text: &'a str,
 }
 
-/// Reads a whole file into a string.
+/// Reads a whole file into a string. A file that is not UTF-8 text (an image given where a JSON
+/// file was expected) is bad input located at its first invalid byte, not a read failure.
 pub(crate) fn read_text(path: &Path) -> Result<String, FormatError> {
-    std::fs::read_to_string(path).map_err(|source| FormatError::Io {
+    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
         path: path.to_path_buf(),
         action: "cannot read",
         source,
+    })?;
+    String::from_utf8(bytes).map_err(|err| {
+        let valid = &err.as_bytes()[..err.utf8_error().valid_up_to()];
+        let before = std::str::from_utf8(valid).unwrap_or_default();
+        let line = before.matches('\n').count() as u64 + 1;
+        let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) as u64 + 1;
+        FormatError::Json {
+            path: path.to_path_buf(),
+            at: Location {
+                line,
+                column: Some(column),
+            },
+            message: format!(
+                "not UTF-8 text (byte 0x{:02x}): not a JSON file",
+                err.as_bytes()[valid.len()]
+            ),
+        }
     })
 }
 

@@ -194,7 +194,7 @@ pub struct EvaluationOptions {
     /// The region definition.
     pub region: RegionKind,
     /// The fold whose distances are kept for Fig. 5: index of the held-out driver among the
-    /// phase's drivers in sorted order (clamped to the last).
+    /// phase's drivers in sorted order (an index no phase has is an error).
     pub figure_fold: usize,
     /// The training frames that measure the train split (test frames: always all).
     pub train_sample: TrainSample,
@@ -468,6 +468,22 @@ pub fn evaluate(
     progress: &(dyn Fn(EvalProgress) + Sync),
 ) -> Result<Evaluation, StudyError> {
     let prepared = prepare(records, markers, options)?;
+    // The fold of Fig. 5 must exist in every phase (it was clamped silently; issue 17).
+    if let Some((phase, drivers)) = prepared
+        .phases
+        .iter()
+        .find(|(_, d)| options.figure_fold >= d.len())
+    {
+        return Err(StudyError::InvalidModelOption {
+            key: "figure_fold".into(),
+            value: options.figure_fold.to_string(),
+            reason: format!(
+                "the {phase} phase has {} drivers: the fold is 0 to {}",
+                drivers.len(),
+                drivers.len() - 1
+            ),
+        });
+    }
     let jobs: Vec<(Phase, usize, &str)> = prepared
         .phases
         .iter()
@@ -487,12 +503,7 @@ pub fn evaluate(
     let results: Vec<(FoldResult, Option<FigureData>)> = jobs
         .par_iter()
         .map(|&(phase, k, driver)| {
-            let n_drivers = prepared
-                .phases
-                .iter()
-                .find(|(p, _)| *p == phase)
-                .map_or(0, |(_, d)| d.len());
-            let keep_figure = k == options.figure_fold.min(n_drivers - 1);
+            let keep_figure = k == options.figure_fold;
             let stream = ((phase as u64) << 32) | k as u64;
             let r = run_fold(
                 &by_phase[&phase],

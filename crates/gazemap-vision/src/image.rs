@@ -97,11 +97,30 @@ impl PixelRect {
 /// [`VisionError::BadImage`] with `path` and the decoder's message for a corrupt, truncated or
 /// unsupported file.
 pub fn decode_image(path: &Path, bytes: &[u8]) -> Result<GrayImage, VisionError> {
-    let decoded = image::load_from_memory(bytes).map_err(|e| VisionError::BadImage {
+    let bad = |reason: String| VisionError::BadImage {
         path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+        reason,
+    };
+    if image::guess_format(bytes).ok() == Some(image::ImageFormat::Jpeg) && !jpeg_is_complete(bytes)
+    {
+        // The JPEG decoder fills a truncated scan with grey and reports success (issue 17).
+        return Err(bad(
+            "truncated JPEG: no end-of-image marker after its last scan".to_owned(),
+        ));
+    }
+    let decoded = image::load_from_memory(bytes).map_err(|e| bad(e.to_string()))?;
     Ok(decoded.into_luma8())
+}
+
+/// True when a JPEG stream has an end-of-image marker (`FF D9`) after its last start-of-scan
+/// marker (`FF DA`): a file cut short loses it. (An EXIF thumbnail's own markers come before
+/// the main image's scan, so they do not count.)
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let last = |marker: u8| bytes.windows(2).rposition(|w| w == [0xFF, marker]);
+    match (last(0xDA), last(0xD9)) {
+        (Some(scan), Some(end)) => end > scan,
+        _ => false,
+    }
 }
 
 /// Reads and decodes an image file (see [`decode_image`]).
@@ -122,6 +141,23 @@ pub fn read_image(path: &Path) -> Result<GrayImage, VisionError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_truncated_jpeg_is_refused_and_a_whole_one_decodes() {
+        let mut jpeg = Vec::new();
+        let img = GrayImage::from_fn(64, 48, |x, y| image::Luma([(x * 4 + y) as u8]));
+        image::DynamicImage::ImageLuma8(img)
+            .write_to(
+                &mut std::io::Cursor::new(&mut jpeg),
+                image::ImageFormat::Jpeg,
+            )
+            .unwrap();
+        let path = Path::new("photo.jpg");
+        assert_eq!(decode_image(path, &jpeg).unwrap().dimensions(), (64, 48));
+        let cut = &jpeg[..jpeg.len() * 2 / 3];
+        let err = decode_image(path, cut).unwrap_err();
+        assert!(err.to_string().contains("truncated JPEG"), "{err}");
+    }
 
     #[test]
     fn rect_around_points_is_clipped_and_grown() {
