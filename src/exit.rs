@@ -8,6 +8,8 @@ use gazemap_formats::FormatError;
 pub const BAD_INPUT: u8 = 2;
 /// Exit code for any other failure.
 pub const FAILURE: u8 = 1;
+/// Exit code after SIGINT, SIGTERM or SIGHUP (128 + 2, as shells report an interrupt).
+pub const INTERRUPTED: u8 = 130;
 
 /// An error the user can fix by changing the command line (exit code 2).
 #[derive(Debug, thiserror::Error)]

@@ -3,7 +3,7 @@
 //! is glue (argument parsing, file paths, progress and terminal output).
 //!
 //! Exit codes: 0 success; 1 failure (an I/O error, a computation that failed); 2 bad input or
-//! usage (a malformed file, an invalid argument).
+//! usage (a malformed file, an invalid argument); 130 interrupted (SIGINT, SIGTERM, SIGHUP).
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -16,6 +16,16 @@ mod exit;
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
+    // SIGINT, SIGTERM, SIGHUP: remove the outputs being written, then exit 130 (128 + SIGINT),
+    // so an interrupted run leaves neither a temporary file nor a partial set of outputs.
+    let _ = ctrlc::set_handler(|| {
+        let n = gazemap_formats::remove_temporary_files();
+        let _ = writeln!(
+            std::io::stderr(),
+            "\ninterrupted: {n} unfinished output file(s) removed, nothing written"
+        );
+        std::process::exit(i32::from(exit::INTERRUPTED));
+    });
     match run(args) {
         Ok(code) => code,
         Err(err) => {

@@ -366,3 +366,68 @@ fn bad_inputs_that_were_exit_1_or_accepted_are_exit_2() {
     );
     assert!(!d.join("eval").join("table1.md").exists());
 }
+
+/// Regression, issue 17 defect 7: an interrupted `simulate` left its hidden temporary file and
+/// could leave a new frames.csv beside the old study.toml. Interrupted (SIGINT, then SIGTERM)
+/// while frames.csv is being written, it exits 130, removes its temporary files and keeps the
+/// old set of files as it was.
+#[cfg(unix)]
+#[test]
+fn an_interrupted_simulate_leaves_the_old_outputs_and_no_temporary_file() {
+    use std::time::{Duration, Instant};
+    for signal in ["-INT", "-TERM"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sim");
+        std::fs::create_dir(&out).unwrap();
+        for name in ["frames.csv", "markers.json", "study.toml"] {
+            std::fs::write(out.join(name), format!("old {name}")).unwrap();
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gazemap"))
+            .args(["simulate", "--out", out.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Wait until the new frames.csv is being written, then interrupt.
+        let started = Instant::now();
+        let writing = || {
+            std::fs::read_dir(&out)
+                .unwrap()
+                .filter_map(|e| e.ok())
+                .any(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        };
+        while !writing() {
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "simulate finished before its output could be interrupted"
+            );
+            assert!(
+                started.elapsed() < Duration::from_secs(120),
+                "no output started"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let killed = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(130), "{signal}: {}", stderr(&o));
+        assert!(stderr(&o).contains("interrupted"), "{}", stderr(&o));
+        let mut names: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            ["frames.csv", "markers.json", "study.toml"],
+            "{signal}"
+        );
+        for name in names {
+            let text = std::fs::read_to_string(out.join(&name)).unwrap();
+            assert_eq!(text, format!("old {name}"), "{signal}: {name} changed");
+        }
+    }
+}

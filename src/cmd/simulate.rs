@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use gazemap_formats::{Phase, write_frames, write_text_atomic};
+use gazemap_formats::{Phase, write_frames, write_text_atomic, write_together};
 use gazemap_study::{Config, DEFAULT_STUDY_TOML, simulate as run_simulation};
 
 use crate::exit::UsageError;
@@ -86,14 +86,18 @@ pub fn simulate(args: &SimulateArgs) -> anyhow::Result<ExitCode> {
     let frames_path = out.join("frames.csv");
     let markers_path = out.join("markers.json");
     let study_path = out.join("study.toml");
-    write_frames(&frames_path, study.frames())?;
-    study.markers().write(&markers_path)?;
     let study_text = format!(
         "# The study simulated by `gazemap simulate` into this directory (all keys, defaults\n\
          # filled in). Parameters and their sources: docs/simulator.md.\n\n{}",
         config.to_toml_string()
     );
-    write_text_atomic(&study_path, &study_text)?;
+    // The three files are one unit: all new or all old, never a new frames.csv beside an old
+    // study.toml.
+    write_together(|| {
+        write_frames(&frames_path, study.frames())?;
+        study.markers().write(&markers_path)?;
+        write_text_atomic(&study_path, &study_text)
+    })?;
 
     let mut stdout = std::io::stdout().lock();
     let summary = study.summary();

@@ -562,8 +562,11 @@ pub fn evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
         figure_fold: args.figure_fold,
         train_sample: args.measure.train_sample,
     };
-    let (evaluation, written) = evaluate_and_write(&records, &markers, &options, &args.out)
-        .with_context(|| format!("evaluating {}", args.frames.display()))?;
+    // The report's files land together or not at all (an interrupted run keeps an old set).
+    let (evaluation, written) = gazemap_formats::write_together(|| {
+        evaluate_and_write(&records, &markers, &options, &args.out)
+    })
+    .with_context(|| format!("evaluating {}", args.frames.display()))?;
     print_summary(&evaluation, &written, started.elapsed())?;
     Ok(ExitCode::SUCCESS)
 }

@@ -88,7 +88,8 @@ fn target(path: &Path) -> Result<Target, FormatError> {
 /// Writes `path` by the module's rules: `write` fills a buffered temporary file in the same
 /// directory, which is flushed, synced and renamed over `path` only if `write` succeeds (on any
 /// error the temporary file is removed and `path` is untouched); a symbolic link is followed;
-/// a special file (device, FIFO) is written into directly.
+/// a special file (device, FIFO) is written into directly. Inside [`write_together`] the rename
+/// waits until every output of the set is written.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<(), FormatError>
 where
     F: FnOnce(&mut dyn Write) -> Result<(), FormatError>,
@@ -105,7 +106,53 @@ where
         }
         Target::Replace { path, permissions } => (path, permissions),
     };
-    let path = path.as_path();
+    let staged = stage(&path, permissions, write)?;
+    STAGING.with(|set| match set.borrow_mut().as_mut() {
+        Some(set) => {
+            set.push(staged);
+            Ok(())
+        }
+        None => staged.commit(),
+    })
+}
+
+/// A complete temporary file waiting to be renamed onto its target.
+struct Staged {
+    /// Always `Some` until committed.
+    tmp: Option<tempfile::TempPath>,
+    target: PathBuf,
+}
+
+impl Staged {
+    fn commit(mut self) -> Result<(), FormatError> {
+        let Some(tmp) = self.tmp.take() else {
+            return Ok(());
+        };
+        unregister(&tmp);
+        tmp.persist(&self.target)
+            .map(|_| ())
+            .map_err(|e| io_error(&self.target, "cannot rename the temporary file onto")(e.error))
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        // The temporary file itself is removed by `TempPath`'s own drop.
+        if let Some(tmp) = &self.tmp {
+            unregister(tmp);
+        }
+    }
+}
+
+/// Writes a complete temporary file for `path` (registered for [`remove_temporary_files`]).
+fn stage<F>(
+    path: &Path,
+    permissions: Option<fs::Permissions>,
+    write: F,
+) -> Result<Staged, FormatError>
+where
+    F: FnOnce(&mut dyn Write) -> Result<(), FormatError>,
+{
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -119,15 +166,19 @@ where
         .suffix(".tmp")
         .tempfile_in(dir)
         .map_err(io_error(path, "cannot create a temporary file beside"))?;
-    let mut out = BufWriter::new(tmp);
+    let (file, tmp) = tmp.into_parts();
+    register(&tmp);
+    let staged = Staged {
+        tmp: Some(tmp),
+        target: path.to_path_buf(),
+    };
+    let mut out = BufWriter::new(file);
     write(&mut out)?;
     out.flush().map_err(io_error(path, "cannot write"))?;
-    let tmp = out
+    let file = out
         .into_inner()
         .map_err(|e| io_error(path, "cannot write")(e.into_error()))?;
-    tmp.as_file()
-        .sync_all()
-        .map_err(io_error(path, "cannot sync"))?;
+    file.sync_all().map_err(io_error(path, "cannot sync"))?;
     // Temporary files are created private (0600): keep the replaced file's permissions, or
     // make a new output an ordinary file.
     let permissions = match permissions {
@@ -141,13 +192,75 @@ where
         None => None,
     };
     if let Some(p) = permissions {
-        tmp.as_file()
-            .set_permissions(p)
+        file.set_permissions(p)
             .map_err(io_error(path, "cannot set the permissions of"))?;
     }
-    tmp.persist(path)
-        .map_err(|e| io_error(path, "cannot rename the temporary file onto")(e.error))?;
-    Ok(())
+    Ok(staged)
+}
+
+thread_local! {
+    /// The outputs staged by the [`write_together`] running on this thread, if any.
+    static STAGING: std::cell::RefCell<Option<Vec<Staged>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Writes a set of outputs as one unit: every [`write_atomic`] that `write` makes (on this
+/// thread, through any writer of this crate) goes to its temporary file, and the files are
+/// renamed into place one after the other only when `write` has succeeded, so an error or an
+/// interruption during the work leaves the old set as it was, never a new file beside old ones.
+/// (The renames themselves take microseconds; a crash between two of them is the one window.)
+pub fn write_together<T, E>(write: impl FnOnce() -> Result<T, E>) -> Result<T, E>
+where
+    E: From<FormatError>,
+{
+    let outer = STAGING.with(|set| set.borrow_mut().replace(Vec::new()));
+    let result = write();
+    let staged = STAGING.with(|set| std::mem::replace(&mut *set.borrow_mut(), outer));
+    let value = result?;
+    for s in staged.unwrap_or_default() {
+        STAGING.with(|set| match set.borrow_mut().as_mut() {
+            // Nested: the enclosing set commits.
+            Some(outer) => {
+                outer.push(s);
+                Ok(())
+            }
+            None => s.commit(),
+        })?;
+    }
+    Ok(value)
+}
+
+/// The temporary files being written, for [`remove_temporary_files`].
+static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn register(tmp: &Path) {
+    if let Ok(mut v) = IN_FLIGHT.lock() {
+        v.push(tmp.to_path_buf());
+    }
+}
+
+fn unregister(tmp: &Path) {
+    if let Ok(mut v) = IN_FLIGHT.lock()
+        && let Some(i) = v.iter().position(|p| p == tmp)
+    {
+        v.swap_remove(i);
+    }
+}
+
+/// Removes every temporary file still being written, for a process that is about to exit: what
+/// the binary's SIGINT/SIGTERM/SIGHUP handler calls, so an interrupted run leaves no
+/// `.NAME.XXXXXX.tmp` behind. From then on any thread that starts or finishes an output waits
+/// forever (the registry stays locked), so no new temporary file appears and no output is
+/// renamed into place before the exit. SIGKILL cannot be caught: after it a hidden temporary
+/// file may remain, never mistaken for an output. Returns how many files were removed.
+pub fn remove_temporary_files() -> usize {
+    let mut guard = match IN_FLIGHT.lock() {
+        Ok(g) => g,
+        Err(poisoned) => poisoned.into_inner(),
+    };
+    let n = guard.iter().filter(|p| fs::remove_file(p).is_ok()).count();
+    guard.clear();
+    std::mem::forget(guard);
+    n
 }
 
 /// Writes `text` to `path` by [`write_atomic`]'s rules.
@@ -237,6 +350,42 @@ mod tests {
         let target = dir.path().join("out.csv");
         write_new(&target).unwrap();
         assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+    }
+
+    #[test]
+    fn a_set_written_together_lands_whole_or_not_at_all() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("frames.csv"), dir.path().join("study.toml"));
+        std::fs::write(&a, "old a").unwrap();
+        std::fs::write(&b, "old b").unwrap();
+        // The second write fails: neither file changes, no temporary file is left.
+        let result: Result<(), FormatError> = write_together(|| {
+            write_text_atomic(&a, "new a")?;
+            assert_eq!(
+                std::fs::read_to_string(&a).unwrap(),
+                "old a",
+                "renamed too early"
+            );
+            write_atomic(&b, |_| {
+                Err(FormatError::UnknownKind {
+                    path: b.clone(),
+                    reason: "simulated failure".into(),
+                })
+            })
+        });
+        assert!(result.is_err());
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a");
+        assert_eq!(std::fs::read_to_string(&b).unwrap(), "old b");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+        // Both succeed: both land.
+        write_together(|| {
+            write_text_atomic(&a, "new a")?;
+            write_text_atomic(&b, "new b")
+        })
+        .unwrap();
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "new a");
+        assert_eq!(std::fs::read_to_string(&b).unwrap(), "new b");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
     }
 
     #[test]

@@ -40,7 +40,10 @@ mod markers;
 mod pose_json;
 mod table;
 
-pub use atomic::{check_output, write_atomic, write_bytes_atomic, write_text_atomic};
+pub use atomic::{
+    check_output, remove_temporary_files, write_atomic, write_bytes_atomic, write_text_atomic,
+    write_together,
+};
 pub use camera::{CAMERA_SCHEMA, CameraFile};
 pub use check::{CheckedFile, check_file};
 pub use error::{FormatError, Location};

@@ -622,7 +622,7 @@ impl Config {
             ));
         }
         let frames = self.estimated_frames();
-        if !(frames <= MAX_SIMULATED_FRAMES as f64) {
+        if frames.is_nan() || frames > MAX_SIMULATED_FRAMES as f64 {
             return Err(invalid(
                 "drivers.count × study.looks_per_marker × study.frame_rate_hz",
                 format!(
