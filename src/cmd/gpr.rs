@@ -290,6 +290,22 @@ fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
         },
         report.iterations,
     )?;
+    if report.jitter > 0.0 {
+        // A (near-)noise-free GP interpolates: its kernel matrix is singular to working
+        // precision and the jitter that rescued it does not make the predictions sensible.
+        writeln!(
+            stderr,
+            "warning: the kernel matrix was singular to working precision and needed a jitter \
+             of {:.1e} (relative) to factor{}; predictions away from the training points may be \
+             far off: fit sigma_n instead of fixing it, or fix it at ≥ 1e-6·sigma_f",
+            report.jitter,
+            if h.sigma_n <= 1e-6 * h.sigma_f {
+                format!(" (sigma_n = {} is at or below 1e-6·sigma_f)", h.sigma_n)
+            } else {
+                String::new()
+            }
+        )?;
+    }
     writeln!(stderr, "wrote {}", args.out.display())?;
     Ok(ExitCode::SUCCESS)
 }

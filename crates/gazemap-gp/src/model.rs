@@ -113,7 +113,8 @@ pub fn interval_z(alpha: f64) -> Result<f64> {
             reason: "must be in (0, 1)",
         });
     }
-    Ok(normal_quantile(1.0 - alpha / 2.0))
+    // Through the lower tail: 1 − α/2 rounds to 1 for α < 1e-16 (the quantile was NaN then).
+    Ok(-normal_quantile(alpha / 2.0))
 }
 
 /// Standard normal quantile Φ⁻¹(p), p ∈ (0, 1): Acklam's rational approximation (relative error
@@ -500,17 +501,34 @@ impl GpModel {
         w.try_into()
     }
 
-    /// Serializes to the compact binary form (postcard).
+    /// Serializes to the compact binary form: postcard, followed by the CRC-32 (IEEE,
+    /// little-endian) of the postcard bytes, so a corrupted file is refused on load.
     pub fn to_bytes(&self) -> Vec<u8> {
-        postcard::to_stdvec(&Wire::from(self)).expect("a model always serializes to postcard")
+        let mut out =
+            postcard::to_stdvec(&Wire::from(self)).expect("a model always serializes to postcard");
+        let crc = crc32fast::hash(&out);
+        out.extend_from_slice(&crc.to_le_bytes());
+        out
     }
 
-    /// Loads a model from bytes written by [`GpModel::to_bytes`].
+    /// Loads a model from bytes written by [`GpModel::to_bytes`]: the checksum first, then the
+    /// fields (every number finite, shapes consistent, factors with a positive diagonal).
     pub fn from_bytes(b: &[u8]) -> Result<Self> {
-        let w: Wire = postcard::from_bytes(b).map_err(|e| GpError::Decode {
+        let decode = |message: String| GpError::Decode {
             format: "postcard",
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let (payload, crc) = b
+            .split_last_chunk::<4>()
+            .ok_or_else(|| decode("truncated: shorter than its checksum".into()))?;
+        let (expected, found) = (u32::from_le_bytes(*crc), crc32fast::hash(payload));
+        if expected != found {
+            return Err(decode(format!(
+                "checksum mismatch (stored {expected:08x}, computed {found:08x}): the file is \
+                 corrupted or truncated, or was written before checksums (re-fit it)"
+            )));
+        }
+        let w: Wire = postcard::from_bytes(payload).map_err(|e| decode(e.to_string()))?;
         w.try_into()
     }
 }
@@ -522,6 +540,21 @@ fn pack_lower(a: &[f64], m: usize) -> Vec<f64> {
         out.extend_from_slice(&a[j * m + j..(j + 1) * m]);
     }
     out
+}
+
+/// [`unpack_lower`] of a Cholesky factor, whose diagonal must be positive.
+fn unpack_factor(p: &[f64], m: usize) -> Result<Vec<f64>> {
+    let a = unpack_lower(p, m)?;
+    if let Some(j) = (0..m).find(|&j| a[j * m + j].is_nan() || a[j * m + j] <= 0.0) {
+        return Err(GpError::Decode {
+            format: "model",
+            message: format!(
+                "the Cholesky factor's diagonal entry {j} is {}, not positive",
+                a[j * m + j]
+            ),
+        });
+    }
+    Ok(a)
 }
 
 fn unpack_lower(p: &[f64], m: usize) -> Result<Vec<f64>> {
@@ -697,6 +730,31 @@ impl TryFrom<Wire> for GpModel {
                 });
             }
         };
+        // Every stored number must be finite, and the triangular factors' diagonals positive:
+        // a corrupted value would otherwise predict nonsense without a word.
+        let fields: [(&str, &[f64]); 5] = [
+            ("centres", &wp.centers),
+            ("weights", &wp.weights),
+            ("beta", &w.beta),
+            ("factor", &wp.l),
+            ("basis factor", wp.l_b.as_deref().unwrap_or(&[])),
+        ];
+        for (name, values) in fields {
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(GpError::Decode {
+                    format: "model",
+                    message: format!("{name}[{i}] = {} is not a finite number", values[i]),
+                });
+            }
+        }
+        if let Some((g, l_a)) = &marginal
+            && g.iter().chain(l_a).any(|v| !v.is_finite())
+        {
+            return Err(GpError::Decode {
+                format: "model",
+                message: "the marginal-beta factors hold a non-finite number".into(),
+            });
+        }
         let expected_p = w.basis.n_functions(wp.dim, p);
         if expected_p != p {
             return Err(GpError::Decode {
@@ -717,8 +775,8 @@ impl TryFrom<Wire> for GpModel {
             noise_var: hyper.sigma_n * hyper.sigma_n,
             basis: w.basis,
             beta: w.beta,
-            l: unpack_lower(&wp.l, m)?,
-            l_b: wp.l_b.map(|l| unpack_lower(&l, m)).transpose()?,
+            l: unpack_factor(&wp.l, m)?,
+            l_b: wp.l_b.map(|l| unpack_factor(&l, m)).transpose()?,
             marginal,
         };
         Ok(GpModel {
@@ -752,6 +810,20 @@ mod tests {
                 (q - z).abs() <= 1e-12 * z.abs().max(1.0),
                 "p={p}: {q} vs {z}"
             );
+        }
+    }
+
+    /// Regression, issue 17 defect 6: `gpr predict --alpha 1e-17` wrote NaN bounds, because
+    /// 1 − α/2 rounds to 1. Pinned: `scipy.stats.norm.isf(p)`, SciPy 1.17.1.
+    #[test]
+    fn interval_z_is_accurate_in_the_far_tails() {
+        for (alpha, z) in [
+            (1e-17, 8.573944076720883),
+            (2e-300, 37.0470962993612),
+            (2e-10, 6.361340902404056),
+        ] {
+            let q = interval_z(alpha).unwrap();
+            assert!((q - z).abs() <= 1e-11 * z, "alpha={alpha}: {q} vs {z}");
         }
     }
 

@@ -186,3 +186,36 @@ mod properties {
         }
     }
 }
+
+/// Regression, issue 17 defect 6: a binary model with one flipped byte predicted an sd of
+/// 1e-79 and a JSON model with a corrupted value was accepted. Every single-bit flip of a
+/// binary model is now refused (CRC-32), and so is a JSON model whose stored factor or weights
+/// were corrupted.
+#[test]
+fn corrupted_models_are_refused() {
+    let model = &models()[0];
+    let bytes = model.to_bytes();
+    for i in 0..bytes.len() {
+        for bit in [0, 3, 7] {
+            let mut b = bytes.clone();
+            b[i] ^= 1 << bit;
+            match GpModel::from_bytes(&b) {
+                Err(GpError::Decode { .. }) => {}
+                other => panic!("byte {i} bit {bit}: {other:?}"),
+            }
+        }
+    }
+    let e = GpModel::from_bytes(&bytes[..bytes.len() - 1]).unwrap_err();
+    assert!(e.to_string().contains("checksum"), "{e}");
+    // JSON: the factor's first diagonal entry negative, a weight that overflows to infinity.
+    let json: serde_json::Value = serde_json::from_str(&model.to_json()).unwrap();
+    let mut bad = json.clone();
+    let l0 = bad["predictor"]["l"][0].as_f64().unwrap();
+    bad["predictor"]["l"][0] = serde_json::json!(-l0);
+    let e = GpModel::from_json(&bad.to_string()).unwrap_err();
+    assert!(e.to_string().contains("diagonal entry 0"), "{e}");
+    let text = json
+        .to_string()
+        .replacen("\"weights\":[", "\"weights\":[1e999,", 1);
+    assert!(GpModel::from_json(&text).is_err());
+}

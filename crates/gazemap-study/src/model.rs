@@ -354,9 +354,11 @@ pub struct GazeModel {
 }
 
 /// Schema name of serialized gaze models.
-pub const MODEL_SCHEMA: &str = "gazemap.gaze_model/1";
-/// Magic bytes of a serialized gaze model.
-const MODEL_MAGIC: &[u8; 16] = b"gazemap-gaze/1\0\0";
+pub const MODEL_SCHEMA: &str = "gazemap.gaze_model/2";
+/// Magic bytes of a serialized gaze model (version 2: a CRC-32 of the whole file at its end).
+const MODEL_MAGIC: &[u8; 16] = b"gazemap-gaze/2\0\0";
+/// Magic bytes of the first version (no checksum), refused with a clear message.
+const MODEL_MAGIC_V1: &[u8; 16] = b"gazemap-gaze/1\0\0";
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -432,15 +434,33 @@ impl GazeModel {
         out.extend_from_slice(&(json.len() as u64).to_le_bytes());
         out.extend_from_slice(&json);
         out.extend_from_slice(&bodies);
+        let crc = crc32fast::hash(&out);
+        out.extend_from_slice(&crc.to_le_bytes());
         out
     }
 
     /// Loads a model written by [`GazeModel::to_bytes`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, StudyError> {
         let bad = |message: String| StudyError::ModelFile { message };
+        if bytes.starts_with(MODEL_MAGIC_V1) {
+            return Err(bad(
+                "written by an older gazemap (format 1, without a checksum): train it again"
+                    .to_owned(),
+            ));
+        }
+        let (bytes, crc) = bytes
+            .split_last_chunk::<4>()
+            .ok_or_else(|| bad("not a gazemap gaze model (too short)".to_owned()))?;
         let rest = bytes
             .strip_prefix(MODEL_MAGIC.as_slice())
             .ok_or_else(|| bad("not a gazemap gaze model (bad magic bytes)".to_owned()))?;
+        let (expected, found) = (u32::from_le_bytes(*crc), crc32fast::hash(bytes));
+        if expected != found {
+            return Err(bad(format!(
+                "checksum mismatch (stored {expected:08x}, computed {found:08x}): the file is \
+                 corrupted or truncated"
+            )));
+        }
         let (len, rest) = rest
             .split_first_chunk::<8>()
             .ok_or_else(|| bad("truncated header".to_owned()))?;

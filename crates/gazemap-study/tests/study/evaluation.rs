@@ -319,6 +319,16 @@ fn a_model_file_round_trips() {
         GazeModel::from_bytes(b"not a model"),
         Err(StudyError::ModelFile { .. })
     ));
+    // Regression, issue 17 defect 6: a flipped byte anywhere (header, GP bodies, checksum) is
+    // refused, never a model that predicts nonsense.
+    for i in (0..bytes.len()).step_by(bytes.len() / 97 + 1) {
+        let mut b = bytes.clone();
+        b[i] ^= 0x10;
+        assert!(
+            matches!(GazeModel::from_bytes(&b), Err(StudyError::ModelFile { .. })),
+            "byte {i} flipped was accepted"
+        );
+    }
 }
 
 fn expect_bad(records: &[FrameRecord], markers: &MarkerSet, check: impl Fn(&StudyError) -> bool) {
