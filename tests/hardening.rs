@@ -431,3 +431,42 @@ fn an_interrupted_simulate_leaves_the_old_outputs_and_no_temporary_file() {
         }
     }
 }
+
+/// Regressions of issue 17, defect 9: unclear messages of `gpr fit`.
+#[test]
+fn gpr_fit_names_a_repeated_column_and_an_empty_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("g.csv"), "x1,x2,y\n0,1,2\n1,2,3\n2,0,1\n").unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "gpr", "fit", "--data", "g.csv", "--x", "x1,x1", "--y", "y", "--out", "m.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("names the column \"x1\" twice (positions 1 and 2)"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(d.join("header.csv"), "x1,x2,y\n").unwrap();
+    let o = gazemap(
+        d,
+        &[
+            "gpr",
+            "fit",
+            "--data",
+            "header.csv",
+            "--x",
+            "x1,x2",
+            "--y",
+            "y",
+            "--out",
+            "m.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no data rows"), "{}", stderr(&o));
+    assert!(!d.join("m.json").exists());
+}

@@ -202,8 +202,27 @@ fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
     if names.contains(&args.y.as_str()) {
         return Err(UsageError(format!("--y {:?} is also one of the --x columns", args.y)).into());
     }
+    if let Some((i, name)) = names
+        .iter()
+        .enumerate()
+        .find(|(i, n)| names[..*i].contains(n))
+    {
+        return Err(UsageError(format!(
+            "--x names the column {name:?} twice (positions {} and {}): give each input column once",
+            names.iter().position(|n| n == name).map_or(0, |p| p + 1),
+            i + 1
+        ))
+        .into());
+    }
     names.push(&args.y);
     let table = read_numeric_columns(&args.data, &names)?;
+    if table.rows() == 0 {
+        return Err(UsageError(format!(
+            "{}: no data rows after the header: a GP needs training rows",
+            args.data.display()
+        ))
+        .into());
+    }
     let d = args.x.len();
     let x: Vec<f64> = (0..table.rows())
         .flat_map(|i| table.row(i)[..d].to_vec())

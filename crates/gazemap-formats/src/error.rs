@@ -107,7 +107,7 @@ pub enum FormatError {
         message: String,
     },
     /// A CSV field holds a value that is not acceptable for its column.
-    #[error("{}:{line}: column {column:?}: {reason} (value {value:?})", path.display())]
+    #[error("{}:{line}: column {column:?}: {reason} (value {})", path.display(), shown(value))]
     BadField {
         /// The file.
         path: PathBuf,
@@ -150,6 +150,16 @@ pub enum FormatError {
     },
 }
 
+/// A field's text for a message: quoted, and cut to its first 60 characters with its length
+/// when longer (a 10 MB field is not echoed to the terminal).
+fn shown(value: &str) -> String {
+    const MAX: usize = 60;
+    match value.char_indices().nth(MAX) {
+        None => format!("{value:?}"),
+        Some((cut, _)) => format!("{:?}… ({} bytes in all)", &value[..cut], value.len()),
+    }
+}
+
 impl FormatError {
     /// The file the error is about.
     pub fn path(&self) -> &std::path::Path {
@@ -173,5 +183,36 @@ impl FormatError {
     /// operating-system failures. The binary maps the first to exit code 2.
     pub fn is_bad_input(&self) -> bool {
         !matches!(self, Self::Io { .. })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression, issue 17 defect 9: a 10 MB field was echoed whole to stderr.
+    #[test]
+    fn a_long_field_is_cut_in_messages() {
+        let e = FormatError::BadField {
+            path: "f.csv".into(),
+            line: 2,
+            column: "x_m".into(),
+            value: "9".repeat(10_000_000),
+            reason: "not a number".into(),
+        };
+        let text = e.to_string();
+        assert!(text.len() < 200, "{} bytes", text.len());
+        assert!(text.contains("(10000000 bytes in all)"), "{text}");
+        let short = FormatError::BadField {
+            path: "f.csv".into(),
+            line: 2,
+            column: "x_m".into(),
+            value: "abc".into(),
+            reason: "not a number".into(),
+        };
+        assert_eq!(
+            short.to_string(),
+            "f.csv:2: column \"x_m\": not a number (value \"abc\")"
+        );
     }
 }
