@@ -20,7 +20,8 @@
 //! - [`HeadPosePipeline`]: detection (with [`TrackingParams`]), pose and fusion per frame →
 //!   [`FrameResult`]; [`frame_record`] turns it into a row of the head-pose CSV.
 //! - [`ImageDirectory`], [`Y4mReader`]: frame sources yielding [`SourceFrame`]s.
-//! - [`HeadbandRenderer`] with [`RenderParams`] → [`RenderedFrame`].
+//! - [`TagScene`] (tags anywhere, any camera, occlusion) and [`HeadbandRenderer`] (a user of it)
+//!   with [`RenderParams`] → [`RenderedFrame`].
 //!
 //! ```
 //! use gazemap_formats::Headband;
@@ -83,7 +84,7 @@ pub use image::{GrayImage, PixelRect, decode_image, read_image};
 pub use input::{IMAGE_EXTENSIONS, ImageDirectory, SourceFrame, Y4mChroma, Y4mReader};
 pub use pipeline::{FrameResult, HeadPosePipeline, Search, TrackingParams, frame_record};
 pub use pose::{TagPose, TagPoseEstimator, TagPoseParams, estimate_tag_pose_normalized};
-pub use render::{HeadbandRenderer, RenderParams, RenderedFrame, VisibleTag};
+pub use render::{HeadbandRenderer, RenderParams, RenderedFrame, TagScene, VisibleTag};
 pub use tag36h11::{
     TAG36H11_BORDER_WIDTH, TAG36H11_CODES, TAG36H11_TOTAL_WIDTH, tag36h11_code, tag36h11_modules,
 };

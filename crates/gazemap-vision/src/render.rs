@@ -1,16 +1,18 @@
-//! A renderer of driver-camera frames of the headband at a known head pose, for tests,
-//! benchmarks and the vision demo: each tag is a textured plane (its tag36h11 module image
-//! within its white border) placed at `camera_from_head ∘ head_from_tag`, seen through the
+//! A renderer of scenes of AprilTags placed anywhere ([`TagScene`]: a car's cabin with its marker
+//! and helper tags, a headband), seen from any camera at any pose, for tests, benchmarks, the
+//! calibration example data and the vision demo; [`HeadbandRenderer`] is the headband at a known
+//! head pose seen by the driver camera. Each tag is a textured plane (its tag36h11 module image
+//! within its white border) placed at `camera_from_world ∘ world_from_tag`, seen through the
 //! camera's pinhole model with its lens distortion.
 //!
 //! Per frame: back-face culling (a tag whose printed face points away from the camera is not
-//! drawn; the headband is convex, so this is its occlusion), Lambertian shading by a light at
+//! drawn), the facing tags drawn far to near so that nearer tags occlude farther ones, Lambertian shading by a light at
 //! the camera (an infrared illuminator beside the lens), `supersampling²` samples a pixel, an
 //! illumination gradient across the image, Gaussian blur (optics and motion), and Gaussian
 //! sensor noise, quantized to 8 bits. All randomness (gradient direction, noise) comes from the
 //! seed, so a frame is reproducible bit for bit.
 
-use gazemap_geometry::{DriverCamera, Head, PinholeCamera, Tag, Transform};
+use gazemap_geometry::{DriverCamera, Frame, Head, PinholeCamera, Tag, Transform};
 use image::GrayImage;
 use nalgebra::{Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -124,76 +126,83 @@ pub struct RenderedFrame {
     pub visible: Vec<VisibleTag>,
 }
 
-struct TagTexture {
+struct TagTexture<W: Frame> {
     id: u32,
-    head_from_tag: Transform<Head, Tag>,
+    size_m: f64,
+    world_from_tag: Transform<W, Tag>,
     modules: [[bool; TAG36H11_TOTAL_WIDTH]; TAG36H11_TOTAL_WIDTH],
 }
 
-/// Renders the headband seen by a camera.
-pub struct HeadbandRenderer {
-    camera: PinholeCamera,
-    tag_size_m: f64,
-    tags: Vec<TagTexture>,
+/// A scene of tags placed anywhere in a world frame `W` (a car's cabin in the driver-camera
+/// frame, a headband in the head frame), each a textured plane of its own size, that renders
+/// seen from any camera at any pose.
+///
+/// Occlusion: back faces are culled, and the tags facing the camera are drawn far to near (by
+/// the depth of their centres, the painter's algorithm), so a nearer tag covers a farther one;
+/// this is exact for tags that do not cut through each other, which printed tags never do.
+pub struct TagScene<W: Frame> {
+    tags: Vec<TagTexture<W>>,
     params: RenderParams,
 }
 
-impl std::fmt::Debug for HeadbandRenderer {
+impl<W: Frame> std::fmt::Debug for TagScene<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HeadbandRenderer")
-            .field("camera", &self.camera)
+        f.debug_struct("TagScene")
+            .field("frame", &W::NAME)
             .field("tags", &self.tags.len())
             .field("params", &self.params)
             .finish()
     }
 }
 
-impl HeadbandRenderer {
-    /// A renderer of `model`'s tags seen by `camera`.
+impl<W: Frame> TagScene<W> {
+    /// A scene of tags `(id, black-border edge in metres, world_from_tag)`.
     ///
     /// # Errors
     ///
-    /// [`RenderParams::check`]'s, and [`VisionError::UnknownTagId`] for a tag id outside
-    /// tag36h11.
+    /// [`RenderParams::check`]'s, [`VisionError::UnknownTagId`] for a tag id outside tag36h11,
+    /// and [`VisionError::InvalidParameter`] for a size that is not finite and positive.
     pub fn new(
-        camera: PinholeCamera,
-        model: &HeadbandModel,
+        tags: impl IntoIterator<Item = (u32, f64, Transform<W, Tag>)>,
         params: RenderParams,
     ) -> Result<Self, VisionError> {
         params.check()?;
-        let tags = model
-            .tags()
-            .iter()
-            .map(|(&id, &head_from_tag)| {
+        let tags = tags
+            .into_iter()
+            .map(|(id, size_m, world_from_tag)| {
+                if !(size_m.is_finite() && size_m > 0.0) {
+                    return Err(VisionError::InvalidParameter {
+                        name: "tag_size_m",
+                        value: size_m.to_string(),
+                        reason: format!("tag {id}: must be finite and > 0"),
+                    });
+                }
                 Ok(TagTexture {
                     id,
-                    head_from_tag,
+                    size_m,
+                    world_from_tag,
                     modules: tag36h11_modules(id)?,
                 })
             })
             .collect::<Result<Vec<_>, VisionError>>()?;
-        Ok(Self {
-            camera,
-            tag_size_m: model.tag_size_m(),
-            tags,
-            params,
-        })
+        Ok(Self { tags, params })
     }
 
-    /// The camera.
-    pub fn camera(&self) -> &PinholeCamera {
-        &self.camera
+    /// The rendering parameters.
+    pub fn params(&self) -> &RenderParams {
+        &self.params
     }
 
-    /// Renders the headband at `camera_from_head`; `seed` drives the gradient direction and the
-    /// noise.
-    pub fn render(
+    /// Renders the scene seen by `camera` at `camera_from_world`; `seed` drives the gradient
+    /// direction and the noise.
+    pub fn render<C: Frame>(
         &self,
-        camera_from_head: &Transform<DriverCamera, Head>,
+        camera: &PinholeCamera,
+        camera_from_world: &Transform<C, W>,
         seed: u64,
     ) -> RenderedFrame {
         let p = &self.params;
-        let size = self.camera.image_size();
+        let size = camera.image_size();
         let (w, h) = (size.width as usize, size.height as usize);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let direction: f64 = rng.random_range(0.0..std::f64::consts::TAU);
@@ -207,14 +216,26 @@ impl HeadbandRenderer {
                 buffer[j * w + i] = p.background * light(i as f64 + 0.5, j as f64 + 0.5);
             }
         }
-        let module = self.tag_size_m / TAG36H11_BORDER_WIDTH as f64;
-        let half_total = 0.5 * module * TAG36H11_TOTAL_WIDTH as f64;
-        let half_border = 0.5 * self.tag_size_m;
         let n = p.supersampling as usize;
         let samples = (n * n) as f64;
         let mut visible = Vec::new();
-        for tag in &self.tags {
-            let camera_from_tag = camera_from_head.compose(&tag.head_from_tag);
+        // Far to near (painter's algorithm); ties keep the scene's order.
+        let mut order: Vec<(usize, f64)> = self
+            .tags
+            .iter()
+            .enumerate()
+            .map(|(k, tag)| {
+                let t = camera_from_world.compose(&tag.world_from_tag).translation();
+                (k, t.norm())
+            })
+            .collect();
+        order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        for &(k, _) in &order {
+            let tag = &self.tags[k];
+            let module = tag.size_m / TAG36H11_BORDER_WIDTH as f64;
+            let half_total = 0.5 * module * TAG36H11_TOTAL_WIDTH as f64;
+            let half_border = 0.5 * tag.size_m;
+            let camera_from_tag = camera_from_world.compose(&tag.world_from_tag);
             let r = camera_from_tag.rotation_matrix();
             let t = camera_from_tag.translation();
             let normal = r * Vector3::z(); // into the tag; the printed face looks along −normal
@@ -226,8 +247,7 @@ impl HeadbandRenderer {
             let cos_incidence = facing / t.norm();
             let shade = p.ambient + (1.0 - p.ambient) * cos_incidence;
             let project = |x: f64, y: f64| {
-                self.camera
-                    .project(&camera_from_tag.transform_point(&Point3::new(x, y, 0.0)))
+                camera.project(&camera_from_tag.transform_point(&Point3::new(x, y, 0.0)))
             };
             let outer: Option<Vec<Point2<f64>>> =
                 [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
@@ -240,7 +260,7 @@ impl HeadbandRenderer {
                     .iter()
                     .map(|&(x, y)| project(x * half_border, y * half_border))
                     .collect();
-            if let Some(b) = border.filter(|_| outer.iter().all(|q| self.camera.contains(q))) {
+            if let Some(b) = border.filter(|_| outer.iter().all(|q| camera.contains(q))) {
                 let mut twice_area = 0.0;
                 for k in 0..4 {
                     let (a, c) = (b[k], b[(k + 1) % 4]);
@@ -288,7 +308,7 @@ impl HeadbandRenderer {
             for j in 0..bh {
                 for i in 0..bw {
                     let pixel = Point2::new((x0 + i) as f64, (y0 + j) as f64);
-                    nodes.push(self.normalized(&pixel));
+                    nodes.push(normalized(camera, &pixel));
                 }
             }
             let (c0, c1) = (
@@ -365,16 +385,70 @@ impl HeadbandRenderer {
             visible,
         }
     }
+}
 
-    /// Undistorted normalized coordinates of a pixel position, `None` where the lens model has
-    /// none.
-    fn normalized(&self, pixel: &Point2<f64>) -> Option<Point2<f64>> {
-        if self.camera.distortion().is_none() {
-            return Some(self.camera.distorted_from_pixel(pixel));
-        }
-        let ray = self.camera.unproject(pixel).ok()?;
-        Some(Point2::new(ray.x / ray.z, ray.y / ray.z))
+/// Renders the headband seen by a camera: a [`TagScene`] in the head frame.
+pub struct HeadbandRenderer {
+    camera: PinholeCamera,
+    scene: TagScene<Head>,
+}
+
+impl std::fmt::Debug for HeadbandRenderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HeadbandRenderer")
+            .field("camera", &self.camera)
+            .field("scene", &self.scene)
+            .finish()
     }
+}
+
+impl HeadbandRenderer {
+    /// A renderer of `model`'s tags seen by `camera`.
+    ///
+    /// # Errors
+    ///
+    /// [`RenderParams::check`]'s, and [`VisionError::UnknownTagId`] for a tag id outside
+    /// tag36h11.
+    pub fn new(
+        camera: PinholeCamera,
+        model: &HeadbandModel,
+        params: RenderParams,
+    ) -> Result<Self, VisionError> {
+        let size = model.tag_size_m();
+        let scene = TagScene::new(
+            model
+                .tags()
+                .iter()
+                .map(|(&id, &head_from_tag)| (id, size, head_from_tag)),
+            params,
+        )?;
+        Ok(Self { camera, scene })
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &PinholeCamera {
+        &self.camera
+    }
+
+    /// Renders the headband at `camera_from_head`; `seed` drives the gradient direction and the
+    /// noise.
+    pub fn render(
+        &self,
+        camera_from_head: &Transform<DriverCamera, Head>,
+        seed: u64,
+    ) -> RenderedFrame {
+        self.scene.render(&self.camera, camera_from_head, seed)
+    }
+}
+
+/// Undistorted normalized coordinates of a pixel position, `None` where the lens model has
+/// none.
+fn normalized(camera: &PinholeCamera, pixel: &Point2<f64>) -> Option<Point2<f64>> {
+    if camera.distortion().is_none() {
+        return Some(camera.distorted_from_pixel(pixel));
+    }
+    let ray = camera.unproject(pixel).ok()?;
+    Some(Point2::new(ray.x / ray.z, ray.y / ray.z))
 }
 
 /// Separable Gaussian blur with edge clamping, in place.
