@@ -34,6 +34,8 @@ pub enum Command {
     Tags(crate::cmd::vision::TagsArgs),
     /// Estimate the head pose of every frame from the AprilTag headband.
     Headpose(crate::cmd::vision::HeadposeArgs),
+    /// Measure the markers (or a headband's layout) from photos of AprilTags.
+    Calibrate(crate::cmd::calibrate::CalibrateArgs),
 }
 
 #[derive(Debug, Args)]

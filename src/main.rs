@@ -47,5 +47,9 @@ fn run(args: cli::Cli) -> anyhow::Result<ExitCode> {
             command: cmd::vision::TagsCommand::Detect(detect),
         }) => cmd::vision::tags_detect(&detect),
         cli::Command::Headpose(headpose) => cmd::vision::headpose(&headpose),
+        cli::Command::Calibrate(cmd::calibrate::CalibrateArgs { command }) => match command {
+            cmd::calibrate::CalibrateCommand::Markers(args) => cmd::calibrate::markers(&args),
+            cmd::calibrate::CalibrateCommand::Headband(args) => cmd::calibrate::headband(&args),
+        },
     }
 }

@@ -55,7 +55,7 @@ pub struct DetectorArgs {
 }
 
 impl DetectorArgs {
-    fn params(&self) -> DetectorParams {
+    pub(crate) fn params(&self) -> DetectorParams {
         DetectorParams {
             max_hamming: self.max_hamming,
             decimate: self.decimate,

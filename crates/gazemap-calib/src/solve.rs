@@ -241,6 +241,9 @@ pub struct Calibration<W: Frame> {
     pub sigma_px: f64,
     /// Levenberg–Marquardt iterations, summed over the refinements.
     pub iterations: usize,
+    /// Wall time of the global refinement (every Levenberg–Marquardt run, the rejections and
+    /// the covariance), seconds: for the benchmark.
+    pub refine_seconds: f64,
     frames: PhantomData<W>,
 }
 
@@ -445,6 +448,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         }
         obs = keep;
     }
+    let refine_start = std::time::Instant::now();
     let mut rejections = 0;
     loop {
         let bundle = Bundle {
@@ -575,6 +579,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
             .ok_or_else(|| CalibError::Numerical {
                 reason: "the reduced normal equations are singular at the solution".into(),
             })?;
+    let refine_seconds = refine_start.elapsed().as_secs_f64();
     let rms_initial = bundle.observation_rms(&initial_state);
     let rms_final = bundle.observation_rms(&state);
     let pooled = |values: &[f64]| {
@@ -644,6 +649,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         rms_final_px: pooled(&rms_final),
         sigma_px,
         iterations,
+        refine_seconds,
         frames: PhantomData,
     })
 }

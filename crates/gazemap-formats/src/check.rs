@@ -12,6 +12,7 @@ use crate::frames::{FrameRecord, read_frames};
 use crate::headband::{HEADBAND_SCHEMA, Headband};
 use crate::json::read_text;
 use crate::markers::{MARKERS_SCHEMA, MarkerSet};
+use crate::tag_map::{TAG_MAP_SCHEMA, TagMap};
 
 /// A validated file, with what it holds.
 #[derive(Debug)]
@@ -29,6 +30,8 @@ pub enum CheckedFile {
     Camera(CameraFile),
     /// A headband file.
     Headband(Headband),
+    /// A tag map (for `calibrate markers`).
+    TagMap(TagMap),
 }
 
 impl CheckedFile {
@@ -61,6 +64,13 @@ impl CheckedFile {
                 h.tag_family,
                 h.tag_size_m,
                 h.central_tag_id
+            ),
+            CheckedFile::TagMap(m) => format!(
+                "tag map: {} markers on {} tags of {} m ({} sizes overridden)",
+                m.markers.len(),
+                m.tag_family,
+                m.tag_size_m,
+                m.tag_sizes_m.len()
             ),
         }
     }
@@ -105,10 +115,11 @@ pub fn check_file(path: &Path, markers: Option<&MarkerSet>) -> Result<CheckedFil
                 Some(MARKERS_SCHEMA) => MarkerSet::parse(path, &text).map(CheckedFile::Markers),
                 Some(CAMERA_SCHEMA) => CameraFile::parse(path, &text).map(CheckedFile::Camera),
                 Some(HEADBAND_SCHEMA) => Headband::parse(path, &text).map(CheckedFile::Headband),
+                Some(TAG_MAP_SCHEMA) => TagMap::parse(path, &text).map(CheckedFile::TagMap),
                 Some(other) => Err(FormatError::UnknownKind {
                     path: path.to_path_buf(),
                     reason: format!(
-                        "unknown schema {other:?} (known: {MARKERS_SCHEMA}, {CAMERA_SCHEMA}, {HEADBAND_SCHEMA})"
+                        "unknown schema {other:?} (known: {MARKERS_SCHEMA}, {CAMERA_SCHEMA}, {HEADBAND_SCHEMA}, {TAG_MAP_SCHEMA})"
                     ),
                 }),
                 None => match serde_json::from_str::<serde_json::Value>(&text) {
@@ -116,7 +127,7 @@ pub fn check_file(path: &Path, markers: Option<&MarkerSet>) -> Result<CheckedFil
                     Ok(_) => Err(FormatError::UnknownKind {
                         path: path.to_path_buf(),
                         reason: format!(
-                            "a gazemap JSON file names its kind in a \"schema\" key ({MARKERS_SCHEMA}, {CAMERA_SCHEMA} or {HEADBAND_SCHEMA})"
+                            "a gazemap JSON file names its kind in a \"schema\" key ({MARKERS_SCHEMA}, {CAMERA_SCHEMA}, {HEADBAND_SCHEMA} or {TAG_MAP_SCHEMA})"
                         ),
                     }),
                 },

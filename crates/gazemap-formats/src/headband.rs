@@ -19,7 +19,7 @@ pub const HEADBAND_SCHEMA: &str = "gazemap.headband/1";
 const CENTRAL_TAG_TOLERANCE: f64 = 1e-6;
 
 /// Tag families gazemap reads, with their number of codes.
-const FAMILIES: &[(&str, u32)] = &[("tag36h11", 587)];
+pub(crate) const FAMILIES: &[(&str, u32)] = &[("tag36h11", 587)];
 
 /// A headband: tag family, tag size and the tags' poses on the head.
 #[derive(Debug, Clone, PartialEq)]

@@ -7,7 +7,7 @@
 //!
 //! - [`FramesReader`] streams [`FrameRecord`]s from a CSV; a malformed record comes out as an
 //!   error and the stream goes on. [`read_frames`] collects a whole file.
-//! - [`MarkerSet`], [`CameraFile`], [`Headband`]: `read` / `parse` / `write`.
+//! - [`MarkerSet`], [`CameraFile`], [`Headband`], [`TagMap`]: `read` / `parse` / `write`.
 //! - [`check_file`] recognises any of them and validates it (`gazemap formats check`).
 //! - [`write_atomic`] for any other output.
 //!
@@ -38,6 +38,7 @@ mod json;
 mod markers;
 mod pose_json;
 mod table;
+mod tag_map;
 
 pub use atomic::{write_atomic, write_text_atomic};
 pub use camera::{CAMERA_SCHEMA, CameraFile};
@@ -50,3 +51,4 @@ pub use frames::{
 pub use headband::{HEADBAND_SCHEMA, Headband};
 pub use markers::{MARKERS_SCHEMA, Marker, MarkerGroup, MarkerSet};
 pub use table::{NumericTable, numeric_columns_from_reader, read_numeric_columns};
+pub use tag_map::{TAG_MAP_SCHEMA, TagMap, TagMapMarker};
