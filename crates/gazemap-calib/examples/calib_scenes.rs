@@ -220,6 +220,7 @@ fn validate(scenes: u64) {
     let mut all = Vec::new();
     let mut within = 0;
     let mut corner = Vec::new();
+    let mut ratios: Vec<f64> = Vec::new();
     for seed in 0..scenes {
         let photos = 8 + (seed as usize % 13);
         let scene = cabin_scene(500 + seed, photos);
@@ -237,6 +238,7 @@ fn validate(scenes: u64) {
         let mut e: Vec<f64> = errors.iter().map(|e| e.1).collect();
         let med = median(&mut e);
         within += errors.iter().filter(|e| e.1 <= 3.0 * e.2).count();
+        ratios.extend(errors.iter().map(|e| e.1 / e.2));
         println!(
             "seed {seed}: {photos} photos, corner error {corner_rms:.3} px, RMS {:.3} → {:.3} px, σ̂ {:.3} px, marker error median {:.2} mm, max {:.2} mm, rejected {}",
             solution.rms_initial_px,
@@ -259,6 +261,10 @@ fn validate(scenes: u64) {
         100.0 * within as f64 / n as f64,
         median(&mut corner)
     );
+    for f in [1.0, 1.5, 2.0, 2.5, 3.0] {
+        let share = ratios.iter().filter(|r| **r <= 3.0 * f).count() as f64 / ratios.len() as f64;
+        println!("σ × {f}: {:.1}% within 3σ", 100.0 * share);
+    }
 }
 
 fn bench() {
