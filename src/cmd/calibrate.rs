@@ -400,8 +400,8 @@ fn print_summary(report: &Report, out: &Path) {
         s.tags_solved, s.views_used, s.views_total, s.detections_rejected
     );
     println!(
-        "corner reprojection RMS: {:.3} px initial → {:.3} px refined (noise σ̂ {:.3} px)",
-        s.rms_initial_px, s.rms_final_px, s.sigma_px
+        "corner reprojection RMS: {:.3} px initial → {:.3} px refined (noise σ̂ {:.3} px, {:.3} px used for σ)",
+        s.rms_initial_px, s.rms_final_px, s.sigma_px, s.sigma_used_px
     );
     if let Some((label, sigma)) = &s.worst_sigma {
         println!("worst σ: {label}, {:.2} mm", sigma * 1e3);
@@ -430,6 +430,7 @@ struct Summary {
     rms_initial_px: f64,
     rms_final_px: f64,
     sigma_px: f64,
+    sigma_used_px: f64,
     iterations: usize,
     /// (what, σ in metres) of the tag (marker for a car) with the largest σ.
     worst_sigma: Option<(String, f64)>,
@@ -550,6 +551,7 @@ impl Report {
                 rms_initial_px: solution.rms_initial_px,
                 rms_final_px: solution.rms_final_px,
                 sigma_px: solution.sigma_px,
+                sigma_used_px: solution.sigma_used_px,
                 iterations: solution.iterations,
                 worst_sigma,
             },
@@ -576,7 +578,7 @@ impl Report {
         let _ = writeln!(md, "# Calibration report ({})\n", self.kind);
         let _ = writeln!(
             md,
-            "{} tags solved from {} of {} views; {} detections rejected. Corner reprojection RMS {:.3} px initial → {:.3} px refined; estimated corner noise σ̂ {:.3} px; {} Levenberg–Marquardt iterations.\n",
+            "{} tags solved from {} of {} views; {} detections rejected. Corner reprojection RMS {:.3} px initial → {:.3} px refined; estimated corner noise σ̂ {:.3} px ({:.3} px used for the uncertainties); {} Levenberg–Marquardt iterations.\n",
             s.tags_solved,
             s.views_used,
             s.views_total,
@@ -584,6 +586,7 @@ impl Report {
             s.rms_initial_px,
             s.rms_final_px,
             s.sigma_px,
+            s.sigma_used_px,
             s.iterations
         );
         if let Some((label, sigma)) = &s.worst_sigma {

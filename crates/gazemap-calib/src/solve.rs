@@ -75,6 +75,15 @@ pub struct RequiredTag {
 /// | `max_rejections` | `100` | ≥ 0 | detections rejected at most |
 /// | `max_iterations` | `100` | ≥ 1 | Levenberg–Marquardt iterations per refinement |
 /// | `tolerance` | `1e-10` | > 0 | relative decrease of the cost at which a refinement stops |
+/// | `sigma_floor_px` | `0.2` | ≥ 0 | the corner noise (per coordinate, pixels) that scales the covariance is at least this: see below |
+///
+/// `sigma_floor_px`: the covariance is `σ² [S⁻¹]` with `σ = max(σ̂, sigma_floor_px)`, `σ̂` the
+/// residuals' estimate. A detector's corner errors on one tag are correlated (blur shrinks or
+/// grows the square, moving all four corners, which the tag pose absorbs as a change of depth),
+/// so the residuals understate them. On the renderer's images (blur 0.6 px, noise 2 levels) the
+/// detected corners are off by 0.118 px per coordinate (RMS) while `σ̂ ≈ 0.10 px`, and with `σ̂`
+/// alone only 80% of 420 markers were within 3σ; with the floor of 0.2 px, 99.8%
+/// (`docs/calibration.md`, release validation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CalibParams {
     /// Huber threshold, pixels.
@@ -89,6 +98,8 @@ pub struct CalibParams {
     pub max_iterations: usize,
     /// LM stopping tolerance.
     pub tolerance: f64,
+    /// Floor of the corner noise scaling the covariance, pixels.
+    pub sigma_floor_px: f64,
 }
 
 impl Default for CalibParams {
@@ -100,6 +111,7 @@ impl Default for CalibParams {
             max_rejections: 100,
             max_iterations: 100,
             tolerance: 1e-10,
+            sigma_floor_px: 0.2,
         }
     }
 }
@@ -135,6 +147,9 @@ impl CalibParams {
         }
         if self.max_iterations == 0 {
             return Err(bad("max_iterations", 0.0, "must be ≥ 1"));
+        }
+        if !(self.sigma_floor_px.is_finite() && self.sigma_floor_px >= 0.0) {
+            return Err(bad("sigma_floor_px", self.sigma_floor_px, "must be finite and ≥ 0"));
         }
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return Err(bad("tolerance", self.tolerance, "must be finite and > 0"));
@@ -237,8 +252,10 @@ pub struct Calibration<W: Frame> {
     pub rms_initial_px: f64,
     /// RMS corner error of the kept detections after refinement, pixels.
     pub rms_final_px: f64,
-    /// The estimated corner noise σ̂ per coordinate that scales the covariance, pixels.
+    /// The corner noise σ̂ per coordinate estimated from the residuals, pixels.
     pub sigma_px: f64,
+    /// The noise that scales the covariance, `max(σ̂, sigma_floor_px)`, pixels.
+    pub sigma_used_px: f64,
     /// Levenberg–Marquardt iterations, summed over the refinements.
     pub iterations: usize,
     /// Wall time of the global refinement (every Levenberg–Marquardt run, the rejections and
@@ -580,6 +597,12 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
                 reason: "the reduced normal equations are singular at the solution".into(),
             })?;
     let refine_seconds = refine_start.elapsed().as_secs_f64();
+    let sigma_used_px = sigma_px.max(problem.params.sigma_floor_px);
+    let inflation = if sigma_px > 0.0 {
+        (sigma_used_px / sigma_px).powi(2)
+    } else {
+        1.0
+    };
     let rms_initial = bundle.observation_rms(&initial_state);
     let rms_final = bundle.observation_rms(&state);
     let pooled = |values: &[f64]| {
@@ -592,7 +615,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
     let mut tags = BTreeMap::new();
     for (&t, pose) in &state.tags {
         let ks: Vec<usize> = (0..obs.len()).filter(|&k| obs[k].tag == t).collect();
-        let cov = covariances.get(&t).copied().unwrap_or_else(Matrix3::zeros);
+        let cov = covariances.get(&t).copied().unwrap_or_else(Matrix3::zeros) * inflation;
         let before: Vec<f64> = ks.iter().map(|&k| rms_initial[k]).collect();
         let after: Vec<f64> = ks.iter().map(|&k| rms_final[k]).collect();
         tags.insert(
@@ -648,6 +671,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         rms_initial_px: pooled(&rms_initial),
         rms_final_px: pooled(&rms_final),
         sigma_px,
+        sigma_used_px,
         iterations,
         refine_seconds,
         frames: PhantomData,
