@@ -5,6 +5,7 @@
 //! cargo run --release -p gazemap-calib --example calib_scenes -- example examples/calibration
 //! cargo run --release -p gazemap-calib --example calib_scenes -- validate 20
 //! cargo run --release -p gazemap-calib --example calib_scenes -- bench
+//! cargo run --release -p gazemap-calib --example calib_scenes -- preview /tmp
 //! ```
 //!
 //! - `example DIR`: the scene of `examples/calibration/` (the simulator's car, its 21 marker tags
@@ -299,6 +300,34 @@ fn bench() {
     );
 }
 
+/// The example scene's reference image and first photo as PNG, to look at.
+fn preview(dir: &Path) {
+    let scene = cabin_scene(2026, 10);
+    let renderer = scene_renderer(&scene.cabin.tags);
+    renderer
+        .render(
+            &driver_camera(),
+            &Transform::<DriverCamera, DriverCamera>::identity(),
+            1,
+        )
+        .image
+        .save(dir.join("calib_reference.png"))
+        .unwrap();
+    for k in [0usize, 4] {
+        renderer
+            .render(
+                &portable_camera(),
+                &Transform::<gazemap_geometry::Camera, DriverCamera>::from_isometry(
+                    scene.photo_poses[k],
+                ),
+                100 + k as u64,
+            )
+            .image
+            .save(dir.join(format!("calib_photo_{k:02}.png")))
+            .unwrap();
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     match args.get(1).map(String::as_str) {
@@ -307,6 +336,7 @@ fn main() {
         )),
         Some("validate") => validate(args.get(2).and_then(|n| n.parse().ok()).unwrap_or(20)),
         Some("bench") => bench(),
+        Some("preview") => preview(Path::new(args.get(2).map_or("/tmp", String::as_str))),
         _ => eprintln!("usage: calib_scenes example DIR | validate N | bench"),
     }
 }

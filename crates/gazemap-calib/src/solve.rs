@@ -149,7 +149,11 @@ impl CalibParams {
             return Err(bad("max_iterations", 0.0, "must be ≥ 1"));
         }
         if !(self.sigma_floor_px.is_finite() && self.sigma_floor_px >= 0.0) {
-            return Err(bad("sigma_floor_px", self.sigma_floor_px, "must be finite and ≥ 0"));
+            return Err(bad(
+                "sigma_floor_px",
+                self.sigma_floor_px,
+                "must be finite and ≥ 0",
+            ));
         }
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return Err(bad("tolerance", self.tolerance, "must be finite and > 0"));
