@@ -409,6 +409,29 @@ fn a_rendered_headband_is_measured_from_10_photos() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let solved = Headband::read(&out).unwrap();
+    // A central tag no photo shows.
+    let out2 = dir.path().join("headband2.json");
+    let o2 = gazemap(&[
+        "calibrate",
+        "headband",
+        "--photos",
+        &s(&photos),
+        "--camera",
+        &s(&example("portable_camera.json")),
+        "--tag-size",
+        "0.025",
+        "--central-tag",
+        "99",
+        "--out",
+        &s(&out2),
+    ]);
+    assert_eq!(o2.status.code(), Some(2), "{}", stderr(&o2));
+    assert!(
+        stderr(&o2).contains("no photo shows the central tag 99"),
+        "{}",
+        stderr(&o2)
+    );
+    assert!(!out2.exists());
     assert_eq!(solved.tags.len(), headband.tags.len());
     for (id, truth) in &headband.tags {
         let t = &solved.tags[id];

@@ -505,6 +505,70 @@ mod tests {
     }
 
     #[test]
+    fn a_near_tag_occludes_a_far_one_whatever_the_scene_order() {
+        use gazemap_geometry::Camera;
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+        let camera = PinholeCamera::new(
+            ImageSize {
+                width: 200,
+                height: 200,
+            },
+            Intrinsics {
+                fx: 300.0,
+                fy: 300.0,
+                cx: 100.0,
+                cy: 100.0,
+            },
+            Distortion::default(),
+        )
+        .unwrap();
+        let params = RenderParams {
+            blur_sigma_px: 0.0,
+            noise_sigma: 0.0,
+            gradient: 0.0,
+            ..RenderParams::default()
+        };
+        let at = |z: f64| {
+            Transform::<Camera, Tag>::from_isometry(Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, z),
+                UnitQuaternion::identity(),
+            ))
+        };
+        // Tag 1 (20 cm at 1 m) behind tag 2 (5 cm at 0.5 m): the near one covers 37 px.
+        let far = (1, 0.2, at(1.0));
+        let near = (2, 0.05, at(0.5));
+        let render = |tags: Vec<(u32, f64, Transform<Camera, Tag>)>| {
+            TagScene::new(tags, params)
+                .unwrap()
+                .render(&camera, &Transform::<Camera, Camera>::identity(), 1)
+                .image
+        };
+        let both = render(vec![far, near]);
+        assert_eq!(
+            both,
+            render(vec![near, far]),
+            "draw order is by depth, not by list"
+        );
+        let near_only = render(vec![near]);
+        let far_only = render(vec![far]);
+        // Inside the near tag's printed square (±18 px about the centre) the image is the near
+        // tag's; outside it, the far tag's.
+        let mut differs_from_far = 0;
+        for v in 85..115 {
+            for u in 85..115 {
+                assert_eq!(
+                    both.get_pixel(u, v),
+                    near_only.get_pixel(u, v),
+                    "({u}, {v})"
+                );
+                differs_from_far += usize::from(both.get_pixel(u, v) != far_only.get_pixel(u, v));
+            }
+        }
+        assert!(differs_from_far > 100, "{differs_from_far}");
+        assert_eq!(both.get_pixel(40, 100), far_only.get_pixel(40, 100));
+    }
+
+    #[test]
     fn frames_are_reproducible_and_the_seed_changes_the_noise() {
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
