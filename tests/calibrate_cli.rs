@@ -444,3 +444,83 @@ fn a_rendered_headband_is_measured_from_10_photos() {
         );
     }
 }
+
+#[path = "../crates/gazemap-calib/tests/support.rs"]
+#[allow(dead_code)]
+mod support;
+
+#[test]
+fn a_photo_taken_with_another_camera_is_rejected_and_reported() {
+    // The example scene, plus one photo rendered with a camera 7% longer in focal length and
+    // 30 px off in principal point than the camera file says.
+    let scene = support::cabin_scene(2026, 10);
+    let c = support::portable_camera();
+    let i = c.intrinsics();
+    let wrong = gazemap_geometry::PinholeCamera::new(
+        c.image_size(),
+        gazemap_geometry::Intrinsics {
+            fx: i.fx * 1.07,
+            fy: i.fy * 1.07,
+            cx: i.cx + 30.0,
+            cy: i.cy - 20.0,
+        },
+        c.distortion(),
+    )
+    .unwrap();
+    let renderer = TagScene::<gazemap_geometry::DriverCamera>::new(
+        scene.cabin.tags.iter().map(|t| {
+            (
+                t.tag_id,
+                t.size_m,
+                Transform::from_isometry(t.world_from_tag),
+            )
+        }),
+        RenderParams::default(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let photos = dir.path().join("photos");
+    copy_photos(&photos);
+    let frame = renderer.render(
+        &wrong,
+        &Transform::<Camera, gazemap_geometry::DriverCamera>::from_isometry(scene.photo_poses[4]),
+        77,
+    );
+    assert!(frame.visible.len() >= 6, "{:?}", frame.visible);
+    save_png(&frame.image, &photos.join("photo_10.png"));
+    let out = dir.path().join("markers.json");
+    let report = dir.path().join("report");
+    let o = run_markers(
+        &photos,
+        &example("portable_camera.json"),
+        &example("reference.jpg"),
+        &example("tag_map.json"),
+        &out,
+        Some(&report),
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("report.json")).unwrap())
+            .unwrap();
+    let rejected = json["rejected"].as_array().unwrap();
+    assert!(
+        rejected.iter().any(|r| r["photo"] == "photo_10.png"),
+        "{rejected:?}"
+    );
+    assert!(
+        rejected.iter().all(|r| r["photo"] == "photo_10.png"),
+        "only the wrong photo: {rejected:?}"
+    );
+    let solved = MarkerSet::read(&out).unwrap();
+    let truth = MarkerSet::read(&example("truth_markers.json")).unwrap();
+    let mut errors: Vec<f64> = truth
+        .iter()
+        .map(|t| (solved.get(t.id).unwrap().position_m - t.position_m).norm())
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    let (median, max) = (errors[errors.len() / 2], errors[errors.len() - 1]);
+    assert!(
+        median <= 0.003 && max <= 0.010,
+        "median {median}, max {max}"
+    );
+}
