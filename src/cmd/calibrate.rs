@@ -338,6 +338,11 @@ pub fn markers(args: &MarkersArgs) -> anyhow::Result<ExitCode> {
         }
     }))
     .map_err(|id| anyhow::anyhow!("duplicate marker id {id} in the tag map"))?;
+    if !solution.converged {
+        let w = "the refinement stopped at its iteration limit before converging".to_owned();
+        eprintln!("warning: {w}");
+        warnings.push(w);
+    }
     let report = Report::new("markers", &problem, &solution, Some(&tag_map), warnings);
     if let Some(dir) = &args.report {
         report.write(dir)?;
@@ -384,6 +389,11 @@ pub fn headband(args: &HeadbandArgs) -> anyhow::Result<ExitCode> {
             .map(|(&id, t)| (id, t.world_from_tag))
             .collect(),
     };
+    if !solution.converged {
+        let w = "the refinement stopped at its iteration limit before converging".to_owned();
+        eprintln!("warning: {w}");
+        warnings.push(w);
+    }
     let report = Report::new("headband", &problem, &solution, None, warnings);
     if let Some(dir) = &args.report {
         report.write(dir)?;

@@ -9,7 +9,8 @@
 //!    reference, is an error that names it, the photos, and a tag that would connect them.
 //! 3. **Initial solution**: weighted Kabsch on the tags' 3-D corners, chained from the reference
 //!    view along the maximum spanning tree of the graph; each tag's ambiguity is decided by the
-//!    views that agree ([`init`](crate) module docs).
+//!    views that agree, then by the reprojection cost over all views that see it
+//!    (`docs/calibration.md`).
 //! 4. **Global refinement** (bundle adjustment): Levenberg–Marquardt on every corner's
 //!    reprojection error through its camera's model with distortion, Huber loss, normal
 //!    equations reduced by a Schur complement on the photo poses (dense on the tags: 6 × 27 =

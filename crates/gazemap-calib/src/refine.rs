@@ -76,7 +76,6 @@ pub(crate) struct Bundle<'a> {
 pub(crate) struct LmReport {
     pub iterations: usize,
     /// False when the iteration limit stopped it.
-    #[allow(dead_code)]
     pub converged: bool,
 }
 

@@ -262,6 +262,8 @@ pub struct Calibration<W: Frame> {
     pub sigma_used_px: f64,
     /// Levenberg–Marquardt iterations, summed over the refinements.
     pub iterations: usize,
+    /// False when a Levenberg–Marquardt run stopped at `max_iterations` before converging.
+    pub converged: bool,
     /// Wall time of the global refinement (every Levenberg–Marquardt run, the rejections and
     /// the covariance), seconds: for the benchmark.
     pub refine_seconds: f64,
@@ -295,7 +297,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
     }
     // Sizes and duplicates.
     let mut sizes: BTreeMap<u32, f64> = BTreeMap::new();
-    for (v, view) in problem.views.iter().enumerate() {
+    for view in &problem.views {
         let mut seen: BTreeMap<u32, [f64; 2]> = BTreeMap::new();
         for d in &view.detections {
             if let Some(first) = seen.insert(d.tag_id, d.centre_px()) {
@@ -319,7 +321,6 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
             }
             sizes.insert(d.tag_id, size);
         }
-        let _ = v;
     }
     let mut rejected = Vec::new();
     // Tag poses per view.
@@ -384,13 +385,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         .iter()
         .flat_map(|v| views_tags[*v].iter().copied())
         .collect();
-    check_required(
-        problem,
-        &views_tags,
-        &connected_views,
-        &connected_tags,
-        root,
-    )?;
+    check_required(problem, &views_tags, &connected_tags, root)?;
 
     let init = initial_solution(&detections, &sizes, &order);
     // Express in the output frame.
@@ -470,6 +465,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         obs = keep;
     }
     let refine_start = std::time::Instant::now();
+    let mut converged = true;
     let mut rejections = 0;
     loop {
         let bundle = Bundle {
@@ -478,7 +474,9 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
             obs: &obs,
             gauge,
         };
-        iterations += bundle.refine(&mut state, &settings).iterations;
+        let report = bundle.refine(&mut state, &settings);
+        iterations += report.iterations;
+        converged &= report.converged;
         if rejections >= problem.params.max_rejections {
             break;
         }
@@ -677,6 +675,7 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
         sigma_px,
         sigma_used_px,
         iterations,
+        converged,
         refine_seconds,
         frames: PhantomData,
     })
@@ -685,7 +684,6 @@ pub fn calibrate<W: Frame>(problem: &Problem) -> Result<Calibration<W>, CalibErr
 fn check_required(
     problem: &Problem,
     views_tags: &[BTreeSet<u32>],
-    connected_views: &BTreeSet<usize>,
     connected_tags: &BTreeSet<u32>,
     root: usize,
 ) -> Result<(), CalibError> {
@@ -744,7 +742,6 @@ fn check_required(
             suggestion,
         });
     }
-    let _ = connected_views;
     Ok(())
 }
 
