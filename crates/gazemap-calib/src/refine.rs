@@ -494,6 +494,115 @@ mod tests {
         }
     }
 
+    /// The Schur-reduced step and marginal covariance equal those of the full dense normal
+    /// equations, assembled directly from the corner Jacobians.
+    #[test]
+    fn the_schur_complement_matches_the_dense_normal_equations() {
+        let cam = camera();
+        let views: Vec<Isometry3<f64>> = (0..3)
+            .map(|k| {
+                let k = f64::from(k);
+                Isometry3::from_parts(
+                    Translation3::new(0.1 * k - 0.1, 0.02 * k, 0.05 * k),
+                    UnitQuaternion::from_euler_angles(0.05 * k, -0.2 * k + 0.1, 0.03),
+                )
+            })
+            .collect();
+        let tags: BTreeMap<u32, Isometry3<f64>> = (0..4u32)
+            .map(|t| {
+                let f = f64::from(t);
+                (
+                    t,
+                    Isometry3::from_parts(
+                        Translation3::new(0.1 * f - 0.15, 0.05 * f - 0.05, 0.8 + 0.05 * f),
+                        UnitQuaternion::from_euler_angles(0.1 * f, 0.2 - 0.1 * f, 0.3 * f),
+                    ),
+                )
+            })
+            .collect();
+        let sizes: BTreeMap<u32, f64> = (0..4).map(|t| (t, 0.05)).collect();
+        let cameras = vec![cam; 3];
+        let mut obs = Vec::new();
+        for (v, view) in views.iter().enumerate() {
+            for (&t, tag) in &tags {
+                let corners = tag_corners(0.05).map(|p| {
+                    let q = cam.project(&(view * (tag * p))).unwrap();
+                    // Observed corners a little off, so that the step is not zero.
+                    Point2::new(q.x + 0.3 * (v as f64 - 1.0), q.y - 0.2 * f64::from(t))
+                });
+                obs.push(Obs {
+                    view: v,
+                    tag: t,
+                    corners,
+                });
+            }
+        }
+        let bundle = Bundle {
+            cameras: &cameras,
+            sizes: &sizes,
+            obs: &obs,
+            gauge: Gauge::View(0),
+        };
+        let state = State {
+            views: views.iter().map(|v| Some(*v)).collect(),
+            tags,
+        };
+        let n = bundle.normal(&state, f64::INFINITY);
+        let (s, rhs, a_inv) = Bundle::reduced(&n, 0.0).unwrap();
+        let dt = s.clone().cholesky().unwrap().solve(&rhs);
+        // Dense: free views 1, 2 then tags 0..3.
+        let (nv, nt) = (n.a.len(), n.c.len());
+        let dim = 6 * (nv + nt);
+        let mut h = DMatrix::<f64>::zeros(dim, dim);
+        let mut g = DVector::<f64>::zeros(dim);
+        for o in &obs {
+            for (corner, observed) in tag_corners(0.05).iter().zip(&o.corners) {
+                let (r, j) = corner_jacobian(
+                    &cam,
+                    state.views[o.view].as_ref().unwrap(),
+                    &state.tags[&o.tag],
+                    corner,
+                    observed,
+                )
+                .unwrap();
+                let mut row = nalgebra::DMatrix::<f64>::zeros(2, dim);
+                if let Some(&vi) = n.view_index.get(&o.view) {
+                    row.view_mut((0, 6 * vi), (2, 6))
+                        .copy_from(&j.fixed_view::<2, 6>(0, 0));
+                }
+                let ti = n.tag_index[&o.tag];
+                row.view_mut((0, 6 * (nv + ti)), (2, 6))
+                    .copy_from(&j.fixed_view::<2, 6>(0, 6));
+                h += row.transpose() * &row;
+                g -= row.transpose() * DVector::from_column_slice(r.as_slice());
+            }
+        }
+        let h_inv = h.clone().cholesky().unwrap().inverse();
+        let full = h.cholesky().unwrap().solve(&g);
+        let tags_part = full.rows(6 * nv, 6 * nt);
+        assert!(
+            (tags_part - &dt).norm() < 1e-9 * (1.0 + dt.norm()),
+            "tag steps differ"
+        );
+        // Back-substituted view steps.
+        let mut by_view: Vec<Vector6<f64>> = n.gv.clone();
+        for (&(vi, ti), b) in &n.b {
+            by_view[vi] -= b * Vector6::from_iterator(dt.rows(6 * ti, 6).iter().copied());
+        }
+        for vi in 0..nv {
+            let step = a_inv[vi] * by_view[vi];
+            let dense = full.rows(6 * vi, 6);
+            assert!(
+                (dense - step).norm() < 1e-9 * (1.0 + step.norm()),
+                "view {vi}"
+            );
+        }
+        // The marginal covariance of the tags is S⁻¹.
+        let s_inv = s.cholesky().unwrap().inverse();
+        let marginal = h_inv.view((6 * nv, 6 * nv), (6 * nt, 6 * nt));
+        assert!((marginal - &s_inv).norm() < 1e-9 * s_inv.norm());
+    }
+
     #[test]
     fn huber_weight_and_cost_agree() {
         // The IRLS weight is ρ'(e)/(2e) for the cost ρ(e) of the module.
