@@ -393,8 +393,32 @@ fn bad_inputs_are_errors_that_name_what_to_fix() {
         camera: portable_camera(),
         detections: Vec::new(),
     });
+    // A photo of two tags nothing else shows, neither a marker: reported as not connected.
+    let c = [
+        [100.0, 200.0],
+        [160.0, 200.0],
+        [160.0, 140.0],
+        [100.0, 140.0],
+    ];
+    p.views.push(View {
+        name: "elsewhere.png".into(),
+        camera: portable_camera(),
+        detections: vec![
+            TagCorners {
+                tag_id: 300,
+                corners_px: c,
+            },
+            TagCorners {
+                tag_id: 301,
+                corners_px: c.map(|[u, v]| [u + 300.0, v]),
+            },
+        ],
+    });
     let solution = calibrate::<DriverCamera>(&p).unwrap();
-    assert_eq!(solution.views.last().unwrap().status, ViewStatus::NoTags);
+    let n = solution.views.len();
+    assert_eq!(solution.views[n - 2].status, ViewStatus::NoTags);
+    assert_eq!(solution.views[n - 1].status, ViewStatus::NotConnected);
+    assert!(!solution.tags.contains_key(&300));
 }
 
 #[test]
