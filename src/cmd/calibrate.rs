@@ -126,6 +126,11 @@ pub struct SolverArgs {
     /// 6 × the median.
     #[arg(long, default_value_t = 2.0, value_name = "PX")]
     pub reject_min: f64,
+    /// Floor of the corner noise (per coordinate, pixels) that scales the uncertainties
+    /// (sigma_m): the residuals understate a detector's correlated corner errors
+    /// (docs/calibration.md).
+    #[arg(long, default_value_t = 0.2, value_name = "PX")]
+    pub sigma_floor: f64,
 }
 
 impl SolverArgs {
@@ -133,6 +138,7 @@ impl SolverArgs {
         CalibParams {
             huber_px: self.huber,
             reject_min_px: self.reject_min,
+            sigma_floor_px: self.sigma_floor,
             ..CalibParams::default()
         }
     }
