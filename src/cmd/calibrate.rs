@@ -344,11 +344,7 @@ pub fn markers(args: &MarkersArgs) -> anyhow::Result<ExitCode> {
         }
     }))
     .map_err(|id| anyhow::anyhow!("duplicate marker id {id} in the tag map"))?;
-    if !solution.converged {
-        let w = "the refinement stopped at its iteration limit before converging".to_owned();
-        eprintln!("warning: {w}");
-        warnings.push(w);
-    }
+    view_warnings(&solution, &mut warnings);
     let report = Report::new("markers", &problem, &solution, Some(&tag_map), warnings);
     if let Some(dir) = &args.report {
         report.write(dir)?;
@@ -395,11 +391,7 @@ pub fn headband(args: &HeadbandArgs) -> anyhow::Result<ExitCode> {
             .map(|(&id, t)| (id, t.world_from_tag))
             .collect(),
     };
-    if !solution.converged {
-        let w = "the refinement stopped at its iteration limit before converging".to_owned();
-        eprintln!("warning: {w}");
-        warnings.push(w);
-    }
+    view_warnings(&solution, &mut warnings);
     let report = Report::new("headband", &problem, &solution, None, warnings);
     if let Some(dir) = &args.report {
         report.write(dir)?;
@@ -407,6 +399,26 @@ pub fn headband(args: &HeadbandArgs) -> anyhow::Result<ExitCode> {
     headband.write(&args.out).context("writing --out")?;
     print_summary(&report, &args.out);
     Ok(ExitCode::SUCCESS)
+}
+
+/// Warnings about photos that took no part (besides those without tags, already warned about)
+/// and about a refinement that did not converge.
+fn view_warnings<W: Frame>(solution: &Calibration<W>, warnings: &mut Vec<String>) {
+    for v in &solution.views {
+        let why = match v.status {
+            ViewStatus::NotConnected => "shares no chain of tags with the reference; not used",
+            ViewStatus::AllRejected => "every detection in it was rejected; not used",
+            _ => continue,
+        };
+        let w = format!("photo {}: {why}", v.name);
+        eprintln!("warning: {w}");
+        warnings.push(w);
+    }
+    if !solution.converged {
+        let w = "the refinement stopped at its iteration limit before converging".to_owned();
+        eprintln!("warning: {w}");
+        warnings.push(w);
+    }
 }
 
 fn print_summary(report: &Report, out: &Path) {
