@@ -15,9 +15,11 @@ use crate::evaluate::FigureData;
 use crate::region::{TABLE_LEVELS, chi2_2dof_radius};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-const FAMILY: &str = "gazemap-sans";
+/// The family name the embedded font is registered under (for other figures, e.g. the maps).
+pub const FAMILY: &str = "gazemap-sans";
 
-fn ensure_font() {
+/// Registers the embedded DejaVu Sans with plotters under [`FAMILY`] (once).
+pub fn ensure_font() {
     static REGISTER: Once = Once::new();
     REGISTER.call_once(|| {
         // The embedded file is a valid TrueType font (a unit test renders with it).
