@@ -28,6 +28,9 @@ pub fn code_for(err: &anyhow::Error) -> ExitCode {
                 .downcast_ref::<gazemap_study::StudyError>()
                 .is_some_and(gazemap_study::StudyError::is_bad_input)
             || cause
+                .downcast_ref::<gazemap_maps::MapError>()
+                .is_some_and(gazemap_maps::MapError::is_bad_input)
+            || cause
                 .downcast_ref::<gazemap_vision::VisionError>()
                 .is_some_and(gazemap_vision::VisionError::is_bad_input)
     });

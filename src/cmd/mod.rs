@@ -2,6 +2,7 @@
 
 pub mod formats;
 pub mod gpr;
+pub mod render;
 pub mod simulate;
 pub mod study;
 pub mod vision;

@@ -21,7 +21,9 @@
 pub mod contour;
 pub mod density;
 mod error;
+pub mod figure;
 pub mod map;
+pub mod predictions;
 pub mod render;
 pub mod scene;
 pub mod shares;
