@@ -109,6 +109,27 @@ impl DirectionDensity {
         ((self.log_norm - 0.5 * m2).exp() / (cos_phi * jacobian), m2)
     }
 
+    /// The normalized offsets `(dθ, dφ)` of a unit direction of C and the log of its density
+    /// per steradian plus `dθ² + dφ²`/2: `f_C(d) = exp(log_f0 − (dθ² + dφ²)/2)` (the map's
+    /// interpolated evaluation uses these smooth parts).
+    #[inline]
+    pub fn offsets(&self, d: &Vector3<f64>) -> (f64, f64, f64) {
+        let u = self.camera_to_model * d;
+        let n2 = u.norm_squared();
+        let h = u.x.hypot(u.z);
+        let theta = (-u.x).atan2(-u.z);
+        let phi = u.y.atan2(h);
+        let dt = wrap_angle(theta - self.distribution.theta) * self.inv_sd.0;
+        let dp = (phi - self.distribution.phi) * self.inv_sd.1;
+        let cos_phi = h / n2.sqrt();
+        let jacobian = if self.area_preserving {
+            1.0
+        } else {
+            self.det * n2 * n2.sqrt()
+        };
+        (dt, dp, self.log_norm - (cos_phi * jacobian).ln())
+    }
+
     /// The direction of C of model angles `(θ_m, φ_m)`, unit length.
     pub fn camera_direction(&self, theta: f64, phi: f64) -> Vector3<f64> {
         self.frame

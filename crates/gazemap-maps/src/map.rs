@@ -331,8 +331,9 @@ impl MapSceneRef<'_> {
         total * omega
     }
 
-    /// One frame's map: the head at `head`, the gaze density `density`.
-    pub fn frame_map(
+    /// One frame's map evaluated exactly at every pixel of the tail rectangle (the reference
+    /// of [`MapSceneRef::frame_map`]).
+    pub fn frame_map_exact(
         &self,
         head: &Point3<f64>,
         density: &DirectionDensity,
@@ -345,6 +346,163 @@ impl MapSceneRef<'_> {
         for j in rect.y0..rect.y1 {
             for i in rect.x0..rect.x1 {
                 values.push(self.pixel_probability(head, density, cutoff, i, j) as f32);
+            }
+        }
+        FrameMap {
+            width: w,
+            height: h,
+            rect,
+            values,
+        }
+    }
+}
+
+/// Spacing of the exactly evaluated nodes of [`MapSceneRef::frame_map`], pixels.
+pub const NODE_SPACING: usize = 8;
+
+/// A node of the interpolation grid: `(dθ, dφ, log f₀ + ln Ω_head)`, or `None` off the surface.
+type Node = Option<[f32; 3]>;
+
+/// `e^x` in f32 for `x ≤ 0` (Cody–Waite reduction, degree-6 polynomial; relative error below
+/// 1e-6 against `f64::exp`, tested), branch-free so the pixel loops vectorize.
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    // Adding 1.5·2²³ rounds to the nearest integer (no `round` call, which would not vectorize).
+    const SHIFT: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 0.0);
+    let k = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    // Cephes' split of ln 2: C1 has few mantissa bits, so k·C1 is exact.
+    let r = x - k * 0.693_359_4 + k * 2.121_944_4e-4;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
+}
+
+impl MapSceneRef<'_> {
+    /// The node values at pixel `(i, j)` (see [`Node`]).
+    fn node(&self, head: &Point3<f64>, density: &DirectionDensity, i: usize, j: usize) -> Node {
+        let omega = self.rays.solid_angle(i, j);
+        if omega == 0.0 {
+            return None;
+        }
+        let r = self.rays.direction(i, j);
+        let hit = self
+            .surface
+            .hit_from_camera(head, &self.rays.origin(), &r)?;
+        let (dt, dp, log_f0) = density.offsets(&hit.direction);
+        let l = log_f0 + (omega * hit.solid_angle_ratio).ln();
+        (dt.is_finite() && dp.is_finite() && l.is_finite())
+            .then_some([dt as f32, dp as f32, l as f32])
+    }
+
+    /// One frame's map: the head at `head`, the gaze density `density`.
+    ///
+    /// The smooth parts of the pixel probability — the normalized offsets `dθ`, `dφ` and
+    /// `ln(f₀ Ω_head)` — are evaluated exactly on a grid of nodes every [`NODE_SPACING`]
+    /// pixels and bilinearly interpolated in between; the Gaussian `exp(−(dθ² + dφ²)/2)` is
+    /// then evaluated at every pixel. Blocks with a node off the surface, across the θ cut
+    /// at ±π, or a sphere seen from outside (two points per ray) are evaluated exactly
+    /// ([`MapSceneRef::frame_map_exact`]). A test bounds the difference to the exact map.
+    pub fn frame_map(
+        &self,
+        head: &Point3<f64>,
+        density: &DirectionDensity,
+        options: &MapOptions,
+    ) -> FrameMap {
+        if let Surface::Sphere { radius_m } = self.surface
+            && (self.rays.origin() - head).norm() >= radius_m
+        {
+            return self.frame_map_exact(head, density, options);
+        }
+        let (w, h) = (self.rays.width(), self.rays.height());
+        let rect = self.tail_rect(head, density, options);
+        let cutoff = options.cutoff();
+        let mut values = vec![0.0f32; rect.area()];
+        if rect.area() == 0 {
+            return FrameMap {
+                width: w,
+                height: h,
+                rect,
+                values,
+            };
+        }
+        let grid = |lo: usize, hi: usize| -> Vec<usize> {
+            let mut v: Vec<usize> = (lo..hi).step_by(NODE_SPACING).collect();
+            if *v.last().expect("non-empty") != hi - 1 {
+                v.push(hi - 1);
+            }
+            v
+        };
+        let xs = grid(rect.x0, rect.x1);
+        let ys = grid(rect.y0, rect.y1);
+        let nodes: Vec<Node> = ys
+            .iter()
+            .flat_map(|&j| xs.iter().map(move |&i| (i, j)))
+            .map(|(i, j)| self.node(head, density, i, j))
+            .collect();
+        let nx = xs.len();
+        let rw = rect.width();
+        let cut = cutoff as f32;
+        for by in 0..ys.len().saturating_sub(1).max(1) {
+            let (ya, yb) = (ys[by], *ys.get(by + 1).unwrap_or(&ys[by]));
+            // Rows of this block: [ya, yb), the last block also its bottom row.
+            let last_row = by + 2 >= ys.len();
+            let row_end = if last_row { yb + 1 } else { yb };
+            for bx in 0..nx.saturating_sub(1).max(1) {
+                let (xa, xb) = (xs[bx], *xs.get(bx + 1).unwrap_or(&xs[bx]));
+                let last_col = bx + 2 >= nx;
+                let col_end = if last_col { xb + 1 } else { xb };
+                let at = |ix: usize, iy: usize| nodes[iy * nx + ix];
+                let c = [
+                    at(bx, by),
+                    at((bx + 1).min(nx - 1), by),
+                    at(bx, (by + 1).min(ys.len() - 1)),
+                    at((bx + 1).min(nx - 1), (by + 1).min(ys.len() - 1)),
+                ];
+                let smooth = match c {
+                    [Some(a), Some(b), Some(p), Some(q)] => {
+                        let (lo, hi) = [a[0], b[0], p[0], q[0]]
+                            .iter()
+                            .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, u), v| {
+                                (l.min(*v), u.max(*v))
+                            });
+                        // Across the θ cut the offsets jump by 2π/σθ.
+                        let jump = std::f64::consts::PI / density.distribution().sd_theta;
+                        ((hi - lo) as f64) < jump
+                    }
+                    _ => false,
+                };
+                if !smooth {
+                    for j in ya..row_end {
+                        for i in xa..col_end {
+                            values[(j - rect.y0) * rw + (i - rect.x0)] =
+                                self.pixel_probability(head, density, cutoff, i, j) as f32;
+                        }
+                    }
+                    continue;
+                }
+                let [a, b, p, q] = c.map(|v| v.expect("checked"));
+                let dy = (yb - ya).max(1) as f32;
+                let dx = (xb - xa).max(1) as f32;
+                for j in ya..row_end {
+                    let ty = (j - ya) as f32 / dy;
+                    let left: [f32; 3] = std::array::from_fn(|k| a[k] + (p[k] - a[k]) * ty);
+                    let right: [f32; 3] = std::array::from_fn(|k| b[k] + (q[k] - b[k]) * ty);
+                    let step: [f32; 3] = std::array::from_fn(|k| (right[k] - left[k]) / dx);
+                    let row = &mut values[(j - rect.y0) * rw + (xa - rect.x0)
+                        ..(j - rect.y0) * rw + (col_end - rect.x0)];
+                    for (n, v) in row.iter_mut().enumerate() {
+                        let t = n as f32;
+                        let u = left[0] + step[0] * t;
+                        let w = left[1] + step[1] * t;
+                        let l = left[2] + step[2] * t;
+                        let m2 = u * u + w * w;
+                        let e = exp_f32(l - 0.5 * m2);
+                        *v = if m2 <= cut { e } else { 0.0 };
+                    }
+                }
             }
         }
         FrameMap {

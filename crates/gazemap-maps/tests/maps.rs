@@ -578,3 +578,77 @@ fn rendered_pngs_decode_at_the_camera_size_and_match_the_golden_image() {
     let frame = render::y4m_frame(&canvas);
     assert_eq!(frame.len(), 6 + 3 * 320 * 180);
 }
+
+#[test]
+fn exp_f32_matches_std_exp() {
+    let mut worst: f64 = 0.0;
+    for k in 0..=86_000 {
+        let x = -(k as f32) * 1e-3;
+        let a = f64::from(gazemap_maps::map::exp_f32(x));
+        let e = f64::from(x).exp();
+        worst = worst.max(((a - e) / e).abs());
+    }
+    assert!(worst < 1e-6, "worst relative error {worst:e}");
+}
+
+#[test]
+fn the_interpolated_map_matches_the_exact_one() {
+    // The fast map (exact nodes every 8 px, bilinear in between) against exact evaluation at
+    // every pixel, at the demo's 1280×720: pixel values within 0.2% of the peak (below the
+    // colour map's 1/256 steps), a frame's mass within 5e-4 (the interpolation of the log
+    // density is slightly biased; the measured differences are 1e-4 to 4e-4). Cases: a sphere seen from inside, the road plane (blocks at the horizon fall back
+    // to exact), and the windshield plane (its outline).
+    let m = markers();
+    let road = camera_file("road_camera.json");
+    let ahead = road.origin() + road.direction_in_driver_camera(&Vector3::new(1.0, 0.4, 20.0));
+    let cases = [
+        (
+            cabin(1280, 720, 400.0),
+            Surface::sphere(1.0).unwrap(),
+            prediction_at(&m.get(6).unwrap().position_m, eq1_frame(), (8.0, 11.0)),
+        ),
+        (
+            road.clone(),
+            Surface::road(&road, 1.35).unwrap(),
+            prediction_at(&ahead, TargetFrame::Camera, (5.0, 4.0)),
+        ),
+        (
+            cabin(1280, 720, 400.0),
+            Surface::windshield(&m, 0.12).unwrap(),
+            prediction_at(&m.get(9).unwrap().position_m, eq1_frame(), (8.0, 11.0)),
+        ),
+    ];
+    for (camera, surface, density) in cases {
+        let scene = MapScene::new(camera, surface);
+        let view = scene.view();
+        let fast = view.frame_map(&head(), &density, &MapOptions::default());
+        let exact = view.frame_map_exact(&head(), &density, &MapOptions::default());
+        assert_eq!(fast.rect(), exact.rect());
+        let peak = f64::from(exact.max());
+        let worst = fast
+            .to_dense()
+            .iter()
+            .zip(exact.to_dense())
+            .map(|(a, b)| (f64::from(*a) - f64::from(b)).abs())
+            .fold(0.0, f64::max);
+        assert!(peak > 0.0);
+        eprintln!(
+            "{}: worst {:.2e} of the peak, mass {} vs {}",
+            scene.camera.name,
+            worst / peak,
+            fast.mass(),
+            exact.mass()
+        );
+        assert!(
+            worst < 2e-3 * peak,
+            "{}: worst difference {worst:e}, peak {peak:e}",
+            scene.camera.name
+        );
+        assert!(
+            (fast.mass() - exact.mass()).abs() < 5e-4,
+            "{} vs {}",
+            fast.mass(),
+            exact.mass()
+        );
+    }
+}
