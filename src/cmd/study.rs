@@ -546,7 +546,16 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     for name in ["frames.csv", "markers.json", "study.toml"] {
         written.push(data.join(name));
     }
+    let bar = spinner("drawing the gaze maps (Fig. 6)");
+    let (maps, map_summary) =
+        crate::cmd::render::demo_maps(&records, study.markers(), &args.out, args.quick)?;
+    bar.finish_and_clear();
+    written.extend(maps);
     print_summary(&evaluation, &written, started.elapsed())?;
+    let mut stdout = std::io::stdout().lock();
+    for line in map_summary {
+        writeln!(stdout, "{line}")?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 

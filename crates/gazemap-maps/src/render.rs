@@ -279,13 +279,23 @@ pub fn draw_overlay(
             BLACK.mix(0.55).filled(),
         ))
         .map_err(render_error)?;
+        // "label\tvalue": the value right-aligned at the box's right edge.
         for (k, t) in overlay.notes.iter().enumerate() {
-            root.draw(&Text::new(
-                t.clone(),
-                (left, top + (13.0 * scale * 1.35) as i32 * k as i32),
-                small.clone(),
-            ))
-            .map_err(render_error)?;
+            let y = top + (13.0 * scale * 1.35) as i32 * k as i32;
+            let (label, value) = t.split_once('\t').unwrap_or((t.as_str(), ""));
+            root.draw(&Text::new(label.to_owned(), (left, y), small.clone()))
+                .map_err(render_error)?;
+            if !value.is_empty() {
+                let (vw, _) = root
+                    .estimate_text_size(value, &small)
+                    .map_err(render_error)?;
+                root.draw(&Text::new(
+                    value.to_owned(),
+                    (w as i32 - 12 - vw as i32, y),
+                    small.clone(),
+                ))
+                .map_err(render_error)?;
+            }
         }
     }
     root.present().map_err(render_error)?;

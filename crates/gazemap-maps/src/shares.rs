@@ -2,9 +2,9 @@
 //! forward road, elsewhere in the image, and outside it.
 //!
 //! Each pixel is labelled once, by the direction from the drive's mean head position to the
-//! point where the pixel's ray meets the surface: the group of the nearest marker (by angle)
-//! when it is within `radius` of it; otherwise "forward road" when within `radius` of the
-//! road direction; otherwise "elsewhere". The shares are the accumulated probability of each
+//! point where the pixel's ray meets the surface: the nearest of the markers and the road
+//! direction (by angle) when it is within `radius` — the marker's group, or "forward road";
+//! otherwise "elsewhere". The shares are the accumulated probability of each
 //! label divided by the number of frames, so with "outside the image" (the probability that
 //! did not land on the surface inside the image) they sum to 1.
 
@@ -95,9 +95,11 @@ pub fn shares(
                         .iter()
                         .map(|(g, d)| (*g, d.dot(&hit.direction)))
                         .max_by(|a, b| a.1.total_cmp(&b.1));
+                    // The road direction competes with the markers: nearest wins.
+                    let road_cos = road.dot(&hit.direction);
                     match best {
-                        Some((g, c)) if c >= cos_r => Area::Group(g),
-                        _ if road.dot(&hit.direction) >= cos_r => Area::ForwardRoad,
+                        Some((g, c)) if c >= cos_r && c > road_cos => Area::Group(g),
+                        _ if road_cos >= cos_r => Area::ForwardRoad,
                         _ => Area::Elsewhere,
                     }
                 }
