@@ -79,7 +79,7 @@ fn labelled_frame(frames: &Path) -> u64 {
         .unwrap()
 }
 
-fn base_args<'a>(f: &'a (tempfile::TempDir, PathBuf, PathBuf, PathBuf)) -> Vec<&'a str> {
+fn base_args(f: &(tempfile::TempDir, PathBuf, PathBuf, PathBuf)) -> Vec<&str> {
     vec![
         "render",
         "--model",

@@ -468,14 +468,20 @@ pub fn y4m_frame(rgb: &Rgb) -> Vec<u8> {
     let mut out = Vec::with_capacity(6 + 3 * n);
     out.extend_from_slice(b"FRAME\n");
     let mut planes = [vec![0u8; n], vec![0u8; n], vec![0u8; n]];
-    for i in 0..n {
+    let [py, pb, pr] = &mut planes;
+    for (i, ((y_out, cb_out), cr_out)) in py
+        .iter_mut()
+        .zip(pb.iter_mut())
+        .zip(pr.iter_mut())
+        .enumerate()
+    {
         let [r, g, b] = rgb.pixel(i).map(|c| c / 255.0);
         let y = 16.0 + 65.481 * r + 128.553 * g + 24.966 * b;
         let cb = 128.0 - 37.797 * r - 74.203 * g + 112.0 * b;
         let cr = 128.0 + 112.0 * r - 93.786 * g - 18.214 * b;
-        planes[0][i] = y.round().clamp(0.0, 255.0) as u8;
-        planes[1][i] = cb.round().clamp(0.0, 255.0) as u8;
-        planes[2][i] = cr.round().clamp(0.0, 255.0) as u8;
+        *y_out = y.round().clamp(0.0, 255.0) as u8;
+        *cb_out = cb.round().clamp(0.0, 255.0) as u8;
+        *cr_out = cr.round().clamp(0.0, 255.0) as u8;
     }
     for p in &planes {
         out.extend_from_slice(p);

@@ -274,7 +274,7 @@ impl Surface {
                 let b = r.dot(&m);
                 let c = m.norm_squared() - radius_m * radius_m;
                 let disc = b * b - c;
-                if !(disc >= 0.0) {
+                if disc.is_nan() || disc < 0.0 {
                     return [None, None];
                 }
                 let root = disc.sqrt();
@@ -302,7 +302,7 @@ impl Surface {
             Surface::Plane(p) => {
                 let n = p.plane.normal.into_inner();
                 let cos_cam = n.dot(r);
-                if !(cos_cam.abs() > gazemap_geometry::PARALLEL_TOLERANCE) {
+                if cos_cam.is_nan() || cos_cam.abs() <= gazemap_geometry::PARALLEL_TOLERANCE {
                     return [None, None];
                 }
                 let t = n.dot(&(p.plane.point - origin)) / cos_cam;
@@ -324,7 +324,7 @@ impl Surface {
                 let dist = dist2.sqrt();
                 let d = v / dist;
                 let cos_head = n.dot(&d).abs();
-                if !(cos_head > 0.0) {
+                if cos_head.is_nan() || cos_head <= 0.0 {
                     return [None, None];
                 }
                 [
