@@ -644,7 +644,7 @@ const CABIN_CAMERA_JSON: &str = include_str!("../../examples/cabin_camera.json")
 const DEMO_MARKERS: [(u32, &str); 3] = [(7, "windshield"), (14, "mirror"), (20, "radio")];
 
 /// `gazemap demo`'s maps: a model trained on every driver but the first (the held-out driver
-/// of Fig. 5), that driver's frames predicted (whole-input normalization), three Fig. 6-style
+/// of Fig. 5; every 3rd frame, 32 inducing points), that driver's frames predicted (whole-input normalization), three Fig. 6-style
 /// maps of parked fixations (a windshield marker, the left mirror, the radio) on a sphere at
 /// the target's distance, and the accumulated map of the driver's driving phase with its
 /// shares, on the schematic cabin view. Returns the files written and summary lines.
@@ -658,16 +658,19 @@ pub fn demo_maps(
     drivers.sort();
     drivers.dedup();
     let test = drivers[0].to_owned();
+    // A lighter model than the evaluation's (every 3rd training frame, 32 inducing points), so
+    // that the maps add a few seconds to the demo.
     let params = gazemap_study::GazeModelParams::new(gazemap_study::Preset::Full)
-        .inducing(if quick { 16 } else { 48 })
-        .search_frames(if quick { 600 } else { 1500 })
+        .inducing(if quick { 16 } else { 32 })
+        .search_frames(if quick { 600 } else { 1000 })
         .check()?;
+    let training: Vec<&FrameRecord> = records
+        .iter()
+        .filter(|r| r.driver != test)
+        .step_by(3)
+        .collect();
     let model = params
-        .fit(
-            records.iter().filter(|r| r.driver != test),
-            markers,
-            &mut |_, _, _| {},
-        )
+        .fit(training.iter().copied(), markers, &mut |_, _, _| {})
         .context("fitting the maps' model")?;
     let own: Vec<FrameRecord> = records
         .iter()
@@ -760,8 +763,8 @@ pub fn demo_maps(
         written.push(path);
     }
     // The accumulated map of the driving phase.
-    // Every 3rd frame (10 frames/s; --quick: every 30th) keeps the demo's run time.
-    let stride = if quick { 30 } else { 3 };
+    // Every 6th frame (5 frames/s; --quick: every 30th) keeps the demo's run time.
+    let stride = if quick { 30 } else { 6 };
     let driving: Vec<(Point3<f64>, DirectionDensity)> = own
         .iter()
         .filter(|r| r.phase == Phase::Driving)

@@ -547,8 +547,13 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         written.push(data.join(name));
     }
     let bar = spinner("drawing the gaze maps (Fig. 6)");
-    let (maps, map_summary) =
+    let maps_started = Instant::now();
+    let (maps, mut map_summary) =
         crate::cmd::render::demo_maps(&records, study.markers(), &args.out, args.quick)?;
+    map_summary.push(format!(
+        "gaze maps (model fit on the other drivers, prediction, 3 maps, accumulation) in {:.1} s",
+        maps_started.elapsed().as_secs_f64()
+    ));
     bar.finish_and_clear();
     written.extend(maps);
     print_summary(&evaluation, &written, started.elapsed())?;
