@@ -330,3 +330,63 @@ fn bad_input_is_refused_with_exit_2_and_no_output() {
         &out,
     );
 }
+
+#[test]
+fn predicting_here_equals_reading_predict_whole_output() {
+    // Without --predictions, render predicts the selected frames with the whole input's
+    // statistics: the pictures equal those drawn from `predict --normalization whole`.
+    let f = fixture();
+    let predictions = f.0.path().join("whole.jsonl");
+    let o = gazemap(&[
+        "predict",
+        "--model",
+        f.3.to_str().unwrap(),
+        "--frames",
+        f.1.to_str().unwrap(),
+        "--normalization",
+        "whole",
+        "--out",
+        predictions.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let n = labelled_frame(&f.1);
+    let range = n.to_string();
+    let cabin = example("cabin_camera.json");
+    let here = f.0.path().join("here");
+    let read = f.0.path().join("read");
+    let mut a = base_args(f);
+    a.extend([
+        "--camera",
+        &cabin,
+        "--frames-select",
+        &range,
+        "--out",
+        here.to_str().unwrap(),
+    ]);
+    assert_eq!(gazemap(&a).status.code(), Some(0));
+    let mut b = base_args(f);
+    b.extend([
+        "--camera",
+        &cabin,
+        "--frames-select",
+        &range,
+        "--predictions",
+        predictions.to_str().unwrap(),
+        "--out",
+        read.to_str().unwrap(),
+    ]);
+    let o = gazemap(&b);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let name = format!("d01_parked_{n:06}.png");
+    let x = image::open(here.join(&name)).unwrap().to_rgb8();
+    let y = image::open(read.join(&name)).unwrap().to_rgb8();
+    // The JSON's degrees round-trip to within an ulp: at most a level of rounding differs.
+    let worst = x
+        .as_raw()
+        .iter()
+        .zip(y.as_raw())
+        .map(|(p, q)| p.abs_diff(*q))
+        .max()
+        .unwrap();
+    assert!(worst <= 2, "pictures differ by up to {worst} levels");
+}

@@ -340,27 +340,35 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-    } else {
-        let options = PredictOptions {
-            region: default_region,
-            level: 0.95,
-            normalization: Normalization::Whole,
+    }
+    // Eq. 1's statistics of every driver and phase over the whole input, exactly as `predict
+    // --normalization whole`, training and evaluation compute them.
+    let stats = group_stats(all.iter(), model.params().normalization);
+    if args.predictions.is_none() {
+        // Predict the selected frames only (batched per phase), with those statistics: the
+        // same inputs `gazemap predict --normalization whole` gives them.
+        let mut batches: BTreeMap<Phase, (Vec<usize>, Vec<[f64; 6]>)> = BTreeMap::new();
+        for &k in &selected {
+            let r = &all[k];
+            if let (Some(pose), Some(Ok(s))) = (&r.pose, stats.get(&(r.driver.clone(), r.phase))) {
+                let b = batches.entry(r.phase).or_default();
+                b.0.push(k);
+                b.1.push(s.normalize(pose));
+            }
         }
-        .check()?;
-        let mut predictor = StreamPredictor::new(&model, options);
-        for r in &all {
-            predictor.push(r.clone())?;
-        }
-        for f in predictor.finish()? {
-            if let Outcome::Predicted(p) = f.outcome {
-                predicted.insert(
-                    (f.driver, f.phase, f.frame),
-                    (p.distribution, default_region),
-                );
+        for (phase, (idx, inputs)) in &batches {
+            let phase_model = model.phase(*phase).ok_or_else(|| {
+                UsageError(format!(
+                    "the model has no GPs for phase {phase} (frames of that phase were selected)"
+                ))
+            })?;
+            for (k, d) in idx.iter().zip(phase_model.predict(inputs)?) {
+                let r = &all[*k];
+                predicted.insert((r.driver.clone(), r.phase, r.frame), (d, default_region));
             }
         }
     }
-    let stats = group_stats(all.iter(), model.params().normalization);
+
     let mapping = model.params().normalization.markers;
     let jobs: Vec<Job> = selected
         .iter()
