@@ -3,6 +3,7 @@
 pub mod calibrate;
 pub mod formats;
 pub mod gpr;
+pub mod render;
 pub mod simulate;
 pub mod study;
 pub mod vision;
