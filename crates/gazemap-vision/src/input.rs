@@ -160,7 +160,11 @@ impl<R: BufRead> Y4mReader<R> {
         let (mut width, mut height, mut chroma, mut frame_rate) =
             (None, None, Y4mChroma::C420, None);
         for field in fields.filter(|f| !f.is_empty()) {
-            let (key, value) = field.split_at(1);
+            // The key is the first character, whatever its width (the header was decoded
+            // lossily: a non-UTF-8 byte is a 3-byte U+FFFD; `split_at(1)` panicked there,
+            // found by the `y4m` fuzz target).
+            let key_len = field.chars().next().map_or(0, char::len_utf8);
+            let (key, value) = field.split_at(key_len);
             match key {
                 "W" | "H" => {
                     let n: u32 = value.parse().ok().filter(|&n| n > 0).ok_or_else(|| {
@@ -462,6 +466,20 @@ mod tests {
             assert!(err.to_string().contains(needle), "{header}: {err}");
         }
         assert!(Y4mReader::new(&b""[..]).is_err());
+    }
+
+    /// Regression, found by the `y4m` fuzz target (issue 17): a header field that starts with
+    /// a non-UTF-8 byte panicked (`split_at` inside the replacement character). Such a field
+    /// is an unknown one and is ignored, as the format says of unknown fields.
+    #[test]
+    fn a_header_field_starting_with_a_non_utf8_byte_does_not_panic() {
+        let reader =
+            Y4mReader::new(&b"YUV4MPEG2 W4 \xff\xff4 H4 Cmono\nFRAME\n0123456789abcdef"[..])
+                .unwrap();
+        assert_eq!(reader.size(), (4, 4));
+        // The fuzzer's input itself.
+        let crash: &[u8] = b"YUV4MPEG2 V\xff\xff\xff\xff \xff\xff\xff4 H4 Cmo-{o\nF\nRAME\n/\0\0\0";
+        assert!(Y4mReader::new(crash).is_err());
     }
 
     #[test]
