@@ -255,12 +255,12 @@ fn write_pgm(path: &Path, width: u32, height: u32) {
 fn tags_detect_refuses_what_would_crash_the_c_library() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    for (w, h) in [(2, 2), (100, 1), (100, 2)] {
+    for (w, h) in [(2, 2), (100, 1), (100, 2), (19, 3)] {
         let name = format!("tiny_{w}x{h}.pgm");
         write_pgm(&d.join(&name), w, h);
         let o = gazemap(d, &["tags", "detect", &name]);
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-        assert!(stderr(&o).contains("at least 3×3"), "{}", stderr(&o));
+        assert!(stderr(&o).contains("at least 4×4"), "{}", stderr(&o));
     }
     write_pgm(&d.join("frame.pgm"), 640, 480);
     let o = gazemap(d, &["tags", "detect", "frame.pgm", "--decimate", "300"]);

@@ -367,7 +367,9 @@ fn decimated_len(len: u32, decimate: f32) -> u32 {
 
 /// Refuses what the C library would crash on or read out of bounds for (measured on the
 /// bundled 3.2.0; `issue 17` regression tests in `tests/bad_input.rs`): a segmentation image
-/// less than 3 pixels high or wide (segmentation fault for 2 rows or fewer, after decimation),
+/// less than 4 pixels high or wide, after decimation (a segmentation fault for 2 rows or fewer;
+/// for 3, a heap read out of bounds in `threshold`, whose 4×4 tiles then number 0 in that
+/// direction: found by the `image_detect` fuzz target under AddressSanitizer on a 19×3 image),
 /// and a segmentation blur whose kernel (`4|σ|` pixels, made odd) does not fit in it (its 1-D
 /// convolution then writes before the row it convolves).
 fn check_c_limits(params: &DetectorParams, width: u32, height: u32) -> Result<(), VisionError> {
@@ -375,18 +377,18 @@ fn check_c_limits(params: &DetectorParams, width: u32, height: u32) -> Result<()
         decimated_len(width, params.decimate),
         decimated_len(height, params.decimate),
     );
-    if w < 3 || h < 3 {
+    if w < 4 || h < 4 {
         return Err(VisionError::InvalidParameter {
             name: "image",
             value: format!("{width}×{height}"),
             reason: if params.decimate > 1.0 {
                 format!(
-                    "decimation {} leaves {w}×{h} pixels; the detector needs at least 3×3: \
+                    "decimation {} leaves {w}×{h} pixels; the detector needs at least 4×4: \
                      decimate less",
                     params.decimate
                 )
             } else {
-                "the detector needs an image of at least 3×3 pixels".to_owned()
+                "the detector needs an image of at least 4×4 pixels".to_owned()
             },
         });
     }

@@ -32,11 +32,22 @@ fn refused(result: Result<usize, VisionError>, name: &str) -> String {
 
 #[test]
 fn images_too_small_for_the_detector_are_refused() {
-    for (w, h) in [(1, 1), (2, 2), (100, 1), (100, 2), (2, 100)] {
+    // 19×3 and 3×3: a heap read out of bounds (AddressSanitizer, the `image_detect` fuzz
+    // target): the C library's 4×4 threshold tiles number 0 along a 3-pixel side.
+    for (w, h) in [
+        (1, 1),
+        (2, 2),
+        (100, 1),
+        (100, 2),
+        (2, 100),
+        (3, 3),
+        (19, 3),
+        (3, 100),
+    ] {
         let text = refused(detect(DetectorParams::default(), w, h), "image");
-        assert!(text.contains("3×3"), "{text}");
+        assert!(text.contains("4×4"), "{text}");
     }
-    for (w, h) in [(3, 3), (100, 3), (3, 100)] {
+    for (w, h) in [(4, 4), (100, 4), (4, 100)] {
         detect(DetectorParams::default(), w, h).unwrap();
     }
 }
@@ -47,11 +58,13 @@ fn a_decimation_that_leaves_too_few_pixels_is_refused() {
         decimate,
         ..DetectorParams::default()
     };
-    // 480 rows: 1 + ⌊479/240⌋ = 2 rows (crashed), 1 + ⌊479/200⌋ = 3 rows (runs).
+    // 480 rows: 1 + ⌊479/240⌋ = 2 rows (crashed), 1 + ⌊479/200⌋ = 3 rows (read out of
+    // bounds), 1 + ⌊479/150⌋ = 4 rows (runs).
     let text = refused(detect(at(300.0), 640, 480), "image");
     assert!(text.contains("decimate less"), "{text}");
     refused(detect(at(240.0), 640, 480), "image");
-    detect(at(200.0), 640, 480).unwrap();
+    refused(detect(at(200.0), 640, 480), "image");
+    detect(at(150.0), 640, 480).unwrap();
 }
 
 #[test]
