@@ -52,7 +52,7 @@ pub enum CalibrateCommand {
 #[command(after_help = "Example:\n  \
     gazemap calibrate markers --photos examples/calibration/photos \\\n    \
     --camera examples/calibration/portable_camera.json \\\n    \
-    --reference examples/calibration/reference.png \\\n    \
+    --reference examples/calibration/reference.jpg \\\n    \
     --reference-camera examples/calibration/driver_camera.json \\\n    \
     --tag-map examples/calibration/tag_map.json --out markers.json --report report/")]
 pub struct MarkersArgs {
