@@ -355,16 +355,9 @@ pub fn markers(args: &MarkersArgs) -> anyhow::Result<ExitCode> {
     .map_err(|id| anyhow::anyhow!("duplicate marker id {id} in the tag map"))?;
     view_warnings(&solution, &mut warnings);
     let report = Report::new("markers", &problem, &solution, Some(&tag_map), warnings);
-    // The output and its report land together or not at all.
-    gazemap_formats::write_together(|| -> anyhow::Result<()> {
-        if let Some(dir) = &args.report {
-            report.write(dir)?;
-        }
-        markers.write(&args.out).context("writing --out")?;
-        Ok(())
-    })?;
-    print_summary(&report, &args.out);
-    Ok(ExitCode::SUCCESS)
+    finish(&report, args.report.as_deref(), &args.out, |out| {
+        markers.write(out)
+    })
 }
 
 /// `gazemap calibrate headband`.
@@ -407,16 +400,9 @@ pub fn headband(args: &HeadbandArgs) -> anyhow::Result<ExitCode> {
     };
     view_warnings(&solution, &mut warnings);
     let report = Report::new("headband", &problem, &solution, None, warnings);
-    // The output and its report land together or not at all.
-    gazemap_formats::write_together(|| -> anyhow::Result<()> {
-        if let Some(dir) = &args.report {
-            report.write(dir)?;
-        }
-        headband.write(&args.out).context("writing --out")?;
-        Ok(())
-    })?;
-    print_summary(&report, &args.out);
-    Ok(ExitCode::SUCCESS)
+    finish(&report, args.report.as_deref(), &args.out, |out| {
+        headband.write(out)
+    })
 }
 
 /// Warnings about photos that took no part (besides those without tags, already warned about)
@@ -437,6 +423,25 @@ fn view_warnings<W: Frame>(solution: &Calibration<W>, warnings: &mut Vec<String>
         eprintln!("warning: {w}");
         warnings.push(w);
     }
+}
+
+/// Writes the output (by `write`) and, with `report_dir`, its report — together or not at all
+/// — then prints the summary.
+fn finish(
+    report: &Report,
+    report_dir: Option<&Path>,
+    out: &Path,
+    write: impl FnOnce(&Path) -> Result<(), gazemap_formats::FormatError>,
+) -> anyhow::Result<ExitCode> {
+    gazemap_formats::write_together(|| -> anyhow::Result<()> {
+        if let Some(dir) = report_dir {
+            report.write(dir)?;
+        }
+        write(out).context("writing --out")?;
+        Ok(())
+    })?;
+    print_summary(report, out);
+    Ok(ExitCode::SUCCESS)
 }
 
 fn print_summary(report: &Report, out: &Path) {
