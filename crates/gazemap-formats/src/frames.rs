@@ -378,61 +378,116 @@ pub fn read_frames(path: &Path, markers: Option<&MarkerSet>) -> Result<FramesFil
 }
 
 /// Writes frames CSV rows to any writer, header first.
+///
+/// Each row is formatted into one reused line buffer (shortest round-trip floats through
+/// `ryu`, integers through `itoa`): the same text as `f64`'s `Display`, at a few times its
+/// speed, since this writer is the cost of every importer and of `headpose`. The driver id is
+/// quoted as the CSV rules require (a comma, a quote or a line break in it).
 pub struct FramesWriter<W: Write> {
-    csv: csv::Writer<W>,
+    out: std::io::BufWriter<W>,
+    line: Vec<u8>,
+    floats: ryu::Buffer,
+    ints: itoa::Buffer,
 }
 
 impl<W: Write> FramesWriter<W> {
     /// Starts a frames CSV on `out` and writes the header.
     pub fn new(out: W) -> std::io::Result<Self> {
-        let mut csv = csv::Writer::from_writer(out);
-        csv.write_record(FRAME_COLUMNS)?;
-        Ok(Self { csv })
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, out);
+        out.write_all(FRAME_COLUMNS.join(",").as_bytes())?;
+        out.write_all(b"\n")?;
+        Ok(Self {
+            out,
+            line: Vec::with_capacity(256),
+            floats: ryu::Buffer::new(),
+            ints: itoa::Buffer::new(),
+        })
     }
 
     /// Writes one record. Floats are written with the shortest text that reads back exactly.
     pub fn write(&mut self, r: &FrameRecord) -> std::io::Result<()> {
-        let num = |v: f64| v.to_string();
-        let pose: [String; 6] = match &r.pose {
+        let line = &mut self.line;
+        line.clear();
+        push_text_field(line, &r.driver);
+        line.push(b',');
+        line.extend_from_slice(r.phase.as_str().as_bytes());
+        line.push(b',');
+        line.extend_from_slice(self.ints.format(r.frame).as_bytes());
+        line.push(b',');
+        push_float(line, &mut self.floats, r.time_s);
+        line.push(b',');
+        if let Some(t) = r.target {
+            line.extend_from_slice(self.ints.format(t).as_bytes());
+        }
+        match &r.pose {
             Some(p) => {
                 let [pitch, yaw, roll] = p.angles.to_degrees();
-                [
-                    num(p.position_m.x),
-                    num(p.position_m.y),
-                    num(p.position_m.z),
-                    num(pitch),
-                    num(yaw),
-                    num(roll),
-                ]
+                for v in [
+                    p.position_m.x,
+                    p.position_m.y,
+                    p.position_m.z,
+                    pitch,
+                    yaw,
+                    roll,
+                ] {
+                    line.push(b',');
+                    push_float(line, &mut self.floats, v);
+                }
             }
-            None => Default::default(),
-        };
-        let target = r.target.map(|t| t.to_string()).unwrap_or_default();
-        let residual = r.residual.map(|v| num(v.to_degrees())).unwrap_or_default();
-        let fields = [
-            r.driver.as_str(),
-            r.phase.as_str(),
-            &r.frame.to_string(),
-            &num(r.time_s),
-            &target,
-            &pose[0],
-            &pose[1],
-            &pose[2],
-            &pose[3],
-            &pose[4],
-            &pose[5],
-            &r.tags_used.to_string(),
-            &residual,
-            if r.is_missing() { "1" } else { "0" },
-        ];
-        self.csv.write_record(fields).map_err(std::io::Error::other)
+            None => line.extend_from_slice(b",,,,,,"),
+        }
+        line.push(b',');
+        line.extend_from_slice(self.ints.format(r.tags_used).as_bytes());
+        line.push(b',');
+        if let Some(v) = r.residual {
+            push_float(line, &mut self.floats, v.to_degrees());
+        }
+        line.extend_from_slice(if r.is_missing() { b",1\n" } else { b",0\n" });
+        self.out.write_all(line)
     }
 
     /// Flushes and returns the writer.
     pub fn finish(self) -> std::io::Result<W> {
-        self.csv
-            .into_inner()
-            .map_err(|e| std::io::Error::other(e.to_string()))
+        self.out.into_inner().map_err(|e| e.into_error())
+    }
+}
+
+/// Appends `v` as `f64`'s `Display` writes it (shortest round-trip digits, no exponent), through
+/// `ryu` (which writes `1.0` for 1 and exponents outside about 1e-5..1e16).
+fn push_float(line: &mut Vec<u8>, buffer: &mut ryu::Buffer, v: f64) {
+    if !v.is_finite() {
+        line.extend_from_slice(v.to_string().as_bytes());
+        return;
+    }
+    let text = buffer.format_finite(v);
+    if text.contains('e') {
+        // Rare (|v| ≥ 1e16 or < 1e-5): the standard formatter, exactly as before.
+        use std::io::Write as _;
+        let _ = write!(line, "{v}");
+    } else if let Some(integer) = text.strip_suffix(".0") {
+        line.extend_from_slice(integer.as_bytes());
+    } else {
+        line.extend_from_slice(text.as_bytes());
+    }
+}
+
+/// Appends a text field, quoted (with doubled quotes) when it holds a comma, a quote or a line
+/// break, as the `csv` crate writes it.
+fn push_text_field(line: &mut Vec<u8>, text: &str) {
+    if text
+        .bytes()
+        .any(|b| matches!(b, b',' | b'"' | b'\n' | b'\r'))
+    {
+        line.push(b'"');
+        for b in text.bytes() {
+            if b == b'"' {
+                line.push(b'"');
+            }
+            line.push(b);
+        }
+        line.push(b'"');
+    } else {
+        line.extend_from_slice(text.as_bytes());
     }
 }
 

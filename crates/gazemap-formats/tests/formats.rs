@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use gazemap_formats::{
-    CameraFile, FRAME_COLUMNS, FormatError, FrameRecord, FramesReader, Headband, Location,
-    MarkerSet, Phase, check_file, read_frames, write_frames,
+    CameraFile, FRAME_COLUMNS, FormatError, FrameRecord, FramesReader, FramesWriter, Headband,
+    Location, MarkerSet, Phase, check_file, read_frames, write_frames,
 };
 use gazemap_geometry::{EulerAngles, HeadPose};
 use nalgebra::Vector3;
@@ -404,4 +404,105 @@ fn check_file_recognises_every_kind() {
         check_file(&path, None),
         Err(FormatError::UnknownKind { .. })
     ));
+}
+
+/// The frames CSV as the `csv` crate writes it with `f64`'s `Display` for every number: the
+/// writer's former implementation, kept here as the reference of its fast one.
+fn reference_frames_csv(records: &[FrameRecord]) -> Vec<u8> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(gazemap_formats::FRAME_COLUMNS).unwrap();
+    for r in records {
+        let pose: Vec<String> = match &r.pose {
+            Some(p) => {
+                let [pitch, yaw, roll] = p.angles.to_degrees();
+                [
+                    p.position_m.x,
+                    p.position_m.y,
+                    p.position_m.z,
+                    pitch,
+                    yaw,
+                    roll,
+                ]
+                .iter()
+                .map(|v| v.to_string())
+                .collect()
+            }
+            None => vec![String::new(); 6],
+        };
+        let mut fields = vec![
+            r.driver.clone(),
+            r.phase.as_str().to_owned(),
+            r.frame.to_string(),
+            r.time_s.to_string(),
+            r.target.map(|t| t.to_string()).unwrap_or_default(),
+        ];
+        fields.extend(pose);
+        fields.push(r.tags_used.to_string());
+        fields.push(
+            r.residual
+                .map(|v| v.to_degrees().to_string())
+                .unwrap_or_default(),
+        );
+        fields.push(if r.is_missing() { "1" } else { "0" }.to_owned());
+        w.write_record(&fields).unwrap();
+    }
+    w.into_inner().unwrap()
+}
+
+fn any_float() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        prop::num::f64::NORMAL | prop::num::f64::SUBNORMAL | prop::num::f64::ZERO,
+        -1e3f64..1e3,
+        (-20i32..20).prop_map(|e| 10f64.powi(e)),
+        (-1_000_000i64..1_000_000).prop_map(|i| i as f64 / 8.0),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+    #[test]
+    fn the_fast_writer_writes_what_the_csv_crate_wrote(
+        records in prop::collection::vec(arb_record(), 0..8),
+        drivers in prop::collection::vec("[a-z,\" \\n]{0,5}", 8),
+        floats in prop::collection::vec(any_float(), 64),
+    ) {
+        // Arbitrary drivers (commas, quotes, line breaks) and floats over the whole range.
+        let mut records = records;
+        let mut f = floats.iter().cycle().copied();
+        for (r, d) in records.iter_mut().zip(&drivers) {
+            r.driver = d.clone();
+            r.time_s = f.next().unwrap();
+            r.residual = r.residual.map(|_| f.next().unwrap());
+            if let Some(p) = &mut r.pose {
+                p.position_m = Vector3::new(f.next().unwrap(), f.next().unwrap(), f.next().unwrap());
+            }
+        }
+        let mut w = FramesWriter::new(Vec::new()).unwrap();
+        for r in &records {
+            w.write(r).unwrap();
+        }
+        let fast = w.finish().unwrap();
+        let reference = reference_frames_csv(&records);
+        // Field by field: the same text, except where the exact binary value lies halfway
+        // between two shortest decimals (only for large numbers with few fraction bits, e.g.
+        // 824037341204652.25): `ryu` rounds the tie to even, `Display` up; both read back to
+        // the same number with the same number of digits.
+        let read = |bytes: &[u8]| -> Vec<csv::StringRecord> {
+            csv::Reader::from_reader(bytes).records().map(|r| r.unwrap()).collect()
+        };
+        let (a, b) = (read(&fast), read(&reference));
+        prop_assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            prop_assert_eq!(x.len(), y.len());
+            for (u, v) in x.iter().zip(y) {
+                if u != v {
+                    let (p, q): (f64, f64) = (u.parse().unwrap(), v.parse().unwrap());
+                    prop_assert_eq!(p.to_bits(), q.to_bits(), "{} vs {}", u, v);
+                    prop_assert_eq!(u.len(), v.len(), "{} vs {}", u, v);
+                }
+            }
+        }
+        let header = FRAME_COLUMNS.join(",") + "\n";
+        prop_assert!(fast.starts_with(header.as_bytes()) && reference.starts_with(header.as_bytes()));
+    }
 }
