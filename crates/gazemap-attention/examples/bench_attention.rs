@@ -3,7 +3,7 @@
 //! events; no path sampling) in frames per second on all cores, and the cost per frame of the
 //! streaming mode (zone masses, causal filter, AttenD buffer), one frame at a time.
 //!
-//! `cargo run --release -p gazemap-attention --example bench_attention`
+//! `cargo run --release -p gazemap-attention --example bench_attention [DRIVERS]`
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -56,6 +56,19 @@ fn main() {
     }
     .check()
     .unwrap();
+    // `bench_attention N`: only the first N drivers' frames are predicted and analysed (a
+    // quicker run; the recorded numbers use all 16).
+    let drivers: Option<usize> = std::env::args().nth(1).and_then(|s| s.parse().ok());
+    let ids: Vec<String> = (1..=drivers.unwrap_or(usize::MAX).min(99))
+        .map(|i| format!("d{i:02}"))
+        .collect();
+    let records: Vec<FrameRecord> = match drivers {
+        Some(_) => records
+            .into_iter()
+            .filter(|r| ids.contains(&r.driver))
+            .collect(),
+        None => records,
+    };
     let mut p = StreamPredictor::new(&model, options);
     for r in &records {
         p.push(r.clone()).unwrap();
@@ -111,6 +124,19 @@ fn main() {
         total_s,
         masses_s,
         total_s - masses_s
+    );
+
+    // The zone masses alone, one thread, on every 25th predicted frame.
+    let sample: Vec<&PredictedFrame> = predicted.iter().step_by(25).collect();
+    let mut work = MassWorkspace::default();
+    let started = Instant::now();
+    for f in &sample {
+        std::hint::black_box(masses(&zones, f, &mut work));
+    }
+    println!(
+        "zone masses: {:.1} µs per frame, one thread ({} frames)",
+        started.elapsed().as_secs_f64() * 1e6 / sample.len() as f64,
+        sample.len()
     );
 
     // Streaming: one frame at a time, one thread.

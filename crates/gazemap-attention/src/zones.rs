@@ -13,10 +13,15 @@
 //! **Quadrature.** In the normalized coordinates `u = (θ − μθ)/σθ`, `v = (φ − μφ)/σφ` the
 //! square `[−4.5, 4.5]²` is cut into 12 × 12 cells whose weights are exact products of normal
 //! probabilities (the outer cells reach to infinity, so the weights sum to 1 exactly). A cell
-//! whose four corners fall in the same zone gives it its whole weight; a mixed cell is split in
-//! four, down to 4 levels (cells of 0.047 σ), where the weight is shared among the corners'
-//! zones. The result sums to 1 and matches Monte Carlo sampling of the Gaussian to 1e-3
-//! (tested).
+//! gives its whole weight to its corners' zone only when that is certain for marker cells: each
+//! corner's margin (the angle it can move before another zone's marker is nearer, or before
+//! the cut-off) is larger than half the cell's diagonal — the angle to a marker is 1-Lipschitz
+//! in the direction — so a zone reaching into a cell between its corners is never missed
+//! (corners alone missed up to 2e-3 of mass at σ = 6°). Other cells are split in four, down to
+//! 4 levels (cells of 0.047 σ), where the weight is shared among the corners' zones. For zone
+//! sets with polygons uniform corners are taken as a uniform cell. The result sums to 1 and
+//! matches Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
+//! distributions on zone boundaries).
 
 use std::f64::consts::PI;
 use std::sync::OnceLock;
@@ -420,6 +425,58 @@ impl ZoneSet {
         }
     }
 
+    /// [`ZoneSet::classify_among`] for marker cells (no polygons), with the margin (the angle by
+    /// which the direction can move without changing zone: to the cut-off circle, or half the
+    /// difference of its angles to the best marker and to the best marker of another zone).
+    fn classify_with_margin(
+        &self,
+        d: &Vector3<f64>,
+        units: &[Vector3<f64>],
+        zone_of: &[usize],
+    ) -> Classified {
+        // The best cosine, its zone, and the best cosine of a marker of any other zone.
+        let (mut c1, mut z1, mut c2) = (f64::NEG_INFINITY, usize::MAX, -2.0f64);
+        for (u, &z) in units.iter().zip(zone_of) {
+            let c = d.dot(u);
+            if c > c1 {
+                if z != z1 {
+                    c2 = c1.max(c2);
+                }
+                c1 = c;
+                z1 = z;
+            } else if c > c2 && z != z1 {
+                c2 = c;
+            }
+        }
+        let unclassified = |zone| Classified { zone, margin: 0.0 };
+        if z1 == usize::MAX {
+            return unclassified(self.elsewhere.unwrap_or(self.road));
+        }
+        // Margins as angles (the angle to a marker is 1-Lipschitz in the direction): the cut-off
+        // circle is `cutoff − α1` away; the boundary with the other zone at least
+        // `(α2 − α1) / 2`.
+        let a1 = c1.clamp(-1.0, 1.0).acos();
+        let a2 = c2.clamp(-1.0, 1.0).acos();
+        let (to_cutoff, to_zone) = (self.cutoff_rad - a1, 0.5 * (a2 - a1));
+        match self.elsewhere {
+            Some(e) if c1 < self.cutoff_cos => Classified {
+                zone: e,
+                margin: -to_cutoff,
+            },
+            Some(_) => Classified {
+                zone: z1,
+                margin: to_cutoff.min(to_zone),
+            },
+            // No "elsewhere": the coverage check found no gap; an unforeseen one goes to the road
+            // (as classify_among decides), uncertified.
+            None if c1 < self.cutoff_cos => unclassified(self.road),
+            None => Classified {
+                zone: z1,
+                margin: to_zone,
+            },
+        }
+    }
+
     /// The zone of model-space angles (θ, φ) for a frame whose angle space maps to the camera by
     /// `frame`, with marker directions `units`.
     pub fn classify_model_angles(
@@ -468,7 +525,8 @@ impl ZoneSet {
         ];
         let t = cdf_table();
         let weight = (t[a1] - t[a0]) * (t[b1] - t[b0]);
-        if c.iter().all(|&k| k == c[0]) {
+        let uniform = c.iter().all(|&k| k == c[0]);
+        if uniform && (!self.polygons.is_empty() || w.certified(a0, a1, b0, b1)) {
             out[c[0]] += weight;
             return;
         }
@@ -494,9 +552,17 @@ fn to_camera(frame: &TargetFrame, x: f64, y: f64, z: f64) -> Vector3<f64> {
     }
 }
 
+/// A grid point's zone and its margin: the angle by which the direction can move without
+/// changing zone.
+#[derive(Debug, Clone, Copy)]
+struct Classified {
+    zone: usize,
+    margin: f64,
+}
+
 /// Coarse cells per axis.
 const COARSE: usize = 12;
-/// Refinement levels of mixed cells.
+/// Refinement levels of mixed cells (the fine grid of the normal weights).
 const LEVELS: usize = 4;
 /// Finest cells per axis.
 const FINE: usize = COARSE << LEVELS;
@@ -541,6 +607,8 @@ pub struct MassWorkspace {
     generation: u32,
     stamp: Vec<u32>,
     class: Vec<u16>,
+    deciding: Vec<Classified>,
+    dirs: Vec<Vector3<f64>>,
     theta_stamp: Vec<u32>,
     theta_sc: Vec<(f64, f64)>,
     phi_stamp: Vec<u32>,
@@ -559,6 +627,14 @@ impl Default for MassWorkspace {
             generation: 0,
             stamp: vec![0; n * n],
             class: vec![0; n * n],
+            deciding: vec![
+                Classified {
+                    zone: 0,
+                    margin: 0.0,
+                };
+                n * n
+            ],
+            dirs: vec![Vector3::zeros(); n * n],
             theta_stamp: vec![0; n],
             theta_sc: vec![(0.0, 1.0); n],
             phi_stamp: vec![0; n],
@@ -658,10 +734,35 @@ impl MassWorkspace {
         let (st, ct) = self.theta_sc[a];
         let (sp, cp) = self.phi_sc[b];
         let d = to_camera(&self.frame, -cp * st, sp, -cp * ct);
-        let k = zones.classify_among(&d, &self.near_units, &self.near_zones);
+        let c = if zones.polygons.is_empty() {
+            zones.classify_with_margin(&d, &self.near_units, &self.near_zones)
+        } else {
+            // Polygon zones: no margin is computed; uniform corners are taken as uniform.
+            Classified {
+                zone: zones.classify_among(&d, &self.near_units, &self.near_zones),
+                margin: f64::INFINITY,
+            }
+        };
         self.stamp[idx] = self.generation;
-        self.class[idx] = k as u16;
-        k
+        self.class[idx] = c.zone as u16;
+        self.deciding[idx] = c;
+        self.dirs[idx] = d;
+        c.zone
+    }
+
+    /// Whether a cell whose corners share a zone certainly has that zone throughout: every
+    /// point of the cell is within half its longer diagonal (chord, with 10% for the cell's
+    /// curvature) of a corner, and each corner's margin is larger than that.
+    fn certified(&self, a0: usize, a1: usize, b0: usize, b1: usize) -> bool {
+        let at = |a: usize, b: usize| a * (FINE + 1) + b;
+        let (p00, p10, p01, p11) = (at(a0, b0), at(a1, b0), at(a0, b1), at(a1, b1));
+        let diagonal = (self.dirs[p00] - self.dirs[p11])
+            .norm()
+            .max((self.dirs[p10] - self.dirs[p01]).norm());
+        let needed = 0.55 * diagonal;
+        [p00, p10, p01, p11]
+            .iter()
+            .all(|&p| self.deciding[p].margin > needed)
     }
 }
 

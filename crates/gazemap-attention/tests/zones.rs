@@ -80,6 +80,37 @@ fn zone_masses_sum_to_one_and_match_sampling() {
             ));
         }
     }
+    // Narrow distributions as the gaze model predicts them (σ of 3° and 6°) on the boundary of
+    // neighbouring zones: the cells classified least deep.
+    for (a, b) in [(19, 7), (14, 1), (20, 13)] {
+        let one = Vector3::new(1.0, 1.0, 1.0);
+        let (ga, gb) = (angles(a, &one), angles(b, &one));
+        // The first point from marker a toward marker b in another zone: on a boundary.
+        let at = |t: f64| {
+            (
+                ga.theta + t * (gb.theta - ga.theta),
+                ga.phi + t * (gb.phi - ga.phi),
+            )
+        };
+        let zone =
+            |(t, p): (f64, f64)| zones.classify_model_angles(t, p, &TargetFrame::Camera, &units);
+        let t = (1..=1000)
+            .map(|k| k as f64 / 1000.0)
+            .find(|&t| zone(at(t)) != zone(at(0.0)))
+            .expect("the markers are in different zones");
+        let (theta, phi) = at(t);
+        for sd in [3.0f64.to_radians(), 6.0f64.to_radians()] {
+            cases.push((
+                GazeDistribution {
+                    theta,
+                    phi,
+                    sd_theta: sd,
+                    sd_phi: sd,
+                },
+                TargetFrame::Camera,
+            ));
+        }
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let n = 4_000_000;
     for (d, frame) in cases {
@@ -100,9 +131,14 @@ fn zone_masses_sum_to_one_and_match_sampling() {
             // 4e6 samples: SE ≤ 2.5e-4, so 1e-3 is four standard errors at worst.
             assert!(
                 (q - mc).abs() < 1e-3,
-                "{:?} zone {}: quadrature {q}, sampling {mc}",
+                "{:?} zone {}: quadrature {q}, sampling {mc}; all: {:?} vs {:?}",
                 d,
-                zones.zones()[z].name
+                zones.zones()[z].name,
+                out,
+                counts
+                    .iter()
+                    .map(|&c| c as f64 / n as f64)
+                    .collect::<Vec<_>>()
             );
             if mc > 0.01 {
                 mixed += 1;
