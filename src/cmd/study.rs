@@ -17,11 +17,14 @@ use gazemap_formats::{
     write_text_atomic,
 };
 use gazemap_study::evaluate::EvalProgress;
-use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
+use gazemap_study::driver_state::{states_from_json, states_to_json};
+use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames, group_stats};
+use gazemap_study::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization};
 use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame};
 use gazemap_study::{
     Config, EvaluationOptions, GazeModel, GazeModelParams, Normalization, PredictOptions, Preset,
-    RegionKind, SparseMethod, StreamPredictor, StudyError, TrainSample, figure, report, simulate,
+    RegionKind, SparseMethod, StreamPredictor, StreamSetup, StudyError, TrainSample, figure,
+    report, simulate,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -55,6 +58,33 @@ pub enum StatsArg {
     Labelled,
     /// Only unlabelled frames (road looking and transitions).
     Unlabelled,
+}
+
+/// `--pose-normalization`: location and scale of each driver's head pose (issue 16,
+/// docs/model.md "Normalization on a real drive").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PoseNormArg {
+    /// Eq. 1: the driver's own mean and standard deviation over the phase (the paper).
+    Eq1,
+    /// Eq. 1's statistics from a calibration segment of each driver (in train and evaluate:
+    /// the protocol itself; in predict: --calibration, --calibration-frames or --driver-state).
+    Calibration,
+    /// The driver's road-ahead pose (robust mode of yaw/pitch) and the training drivers'
+    /// pooled within-driver standard deviation (stored in the model).
+    RoadAnchored,
+    /// The head pose minus the driver's road-ahead pose, unscaled.
+    Offset,
+}
+
+impl From<PoseNormArg> for PoseNormalization {
+    fn from(m: PoseNormArg) -> Self {
+        match m {
+            PoseNormArg::Eq1 => PoseNormalization::Eq1,
+            PoseNormArg::Calibration => PoseNormalization::Calibration,
+            PoseNormArg::RoadAnchored => PoseNormalization::RoadAnchored,
+            PoseNormArg::Offset => PoseNormalization::Offset,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -152,6 +182,10 @@ pub struct ModelArgs {
     /// Frames whose mean and standard deviation normalize each driver and phase (Eq. 1).
     #[arg(long, value_enum, default_value = "all")]
     pub stats_frames: StatsArg,
+    /// Location and scale of each driver's head pose (docs/model.md, "Normalization on a real
+    /// drive"); stored in the model file.
+    #[arg(long, value_enum, default_value = "eq1")]
+    pub pose_normalization: PoseNormArg,
     /// Sparse approximation of --preset full.
     #[arg(long, value_enum, default_value = "vfe")]
     pub sparse: SparseArg,
@@ -183,6 +217,7 @@ impl ModelArgs {
             .search_frames(self.search_frames)
             .subset_size(self.subset)
             .seed(self.model_seed)
+            .pose_normalization(self.pose_normalization.into())
             .check()
             .map_err(|e| UsageError(e.to_string()).into())
     }
@@ -352,6 +387,46 @@ pub struct PredictArgs {
     /// statistics are used.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_WARMUP)]
     pub warmup: usize,
+    /// Location and scale of the head pose (default: the model's). A model trained with eq1
+    /// or calibration takes either; road-anchored and offset models only their own.
+    #[arg(long, value_enum)]
+    pub pose_normalization: Option<PoseNormArg>,
+    /// Road-anchored and offset: seconds of driving (frames with a pose) after which a
+    /// driver's road-ahead pose is no longer "calibrating"; frames are predicted from the
+    /// first one with the road pose found so far.
+    #[arg(long, value_name = "S", default_value_t = DEFAULT_WARMUP_S)]
+    pub warmup_s: f64,
+    /// Calibration: a frames CSV (e.g. each driver's protocol recording) whose frames give
+    /// each driver's and phase's statistics, used from the first frame of the input.
+    #[arg(long, value_name = "CSV")]
+    pub calibration: Option<PathBuf>,
+    /// Calibration: the frames START:END (END excluded) of each driver and phase of the input
+    /// are its calibration segment; their frames are held back until it ends (flagged
+    /// "calibrating"), every later frame uses its statistics.
+    #[arg(long, value_name = "START:END", value_parser = parse_frame_range)]
+    pub calibration_frames: Option<(u64, u64)>,
+    /// Per-driver normalization state (JSON, docs/formats.md): read at the start if the file
+    /// exists (a known driver is then calibrated from the first frame), written at the end
+    /// with every driver seen.
+    #[arg(long, value_name = "FILE")]
+    pub driver_state: Option<PathBuf>,
+}
+
+/// `--calibration-frames START:END`.
+fn parse_frame_range(s: &str) -> Result<(u64, u64), String> {
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?} is not START:END"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("{v:?} is not a frame number"))
+    };
+    let (a, b) = (parse(a)?, parse(b)?);
+    if a >= b {
+        return Err(format!("{s:?}: END must be greater than START"));
+    }
+    Ok((a, b))
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -458,9 +533,10 @@ fn evaluate_and_write(
     text(
         "report.md",
         format!(
-            "# Gaze model evaluation\n\nModel: preset `{}`, normalization {:?}, region `{}`.\n\n{}\n## Beyond the paper\n\n{}",
+            "# Gaze model evaluation\n\nModel: preset `{}`, normalization {:?}, pose normalization `{}`, region `{}`.\n\n{}\n## Beyond the paper\n\n{}",
             evaluation.model.preset.as_str(),
             evaluation.model.normalization,
+            evaluation.pose_normalization.as_str(),
             evaluation.region.as_str(),
             report::table1_markdown(&evaluation),
             report::metrics_markdown(&evaluation)
@@ -715,10 +791,61 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The normalization setup of `gazemap predict`: the method, the warm-up, the calibration
+/// sources and the saved driver states.
+fn predict_setup(args: &PredictArgs, model: &GazeModel) -> anyhow::Result<StreamSetup> {
+    let method = args
+        .pose_normalization
+        .map_or(model.pose_normalization(), PoseNormalization::from);
+    let calibration_given = args.calibration.is_some() || args.calibration_frames.is_some();
+    if calibration_given && method != PoseNormalization::Calibration {
+        return Err(UsageError(format!(
+            "--calibration and --calibration-frames belong to --pose-normalization calibration \
+             (this prediction uses {})",
+            method.as_str()
+        ))
+        .into());
+    }
+    if args.calibration.is_some() && args.calibration_frames.is_some() {
+        return Err(
+            UsageError("give --calibration or --calibration-frames, not both".to_owned()).into(),
+        );
+    }
+    let mut setup = StreamSetup {
+        method: Some(method),
+        warmup_s: args.warmup_s,
+        calibration_frames: args.calibration_frames,
+        keep_states: args.driver_state.is_some(),
+        ..StreamSetup::default()
+    };
+    if let Some(path) = &args.calibration {
+        let file = read_frames(path, None)?;
+        report_skipped(&file.skipped);
+        for ((driver, phase), s) in group_stats(file.records.iter(), model.params().normalization)
+        {
+            let s = s.map_err(|e| UsageError(format!("--calibration {}: {e}", path.display())))?;
+            setup.calibration.insert((driver, phase), s);
+        }
+    }
+    if let Some(path) = &args.driver_state
+        && path.exists()
+    {
+        let text = gazemap_formats::read_bytes(path)?;
+        let text = String::from_utf8(text)
+            .map_err(|_| UsageError(format!("--driver-state {}: not UTF-8", path.display())))?;
+        setup.states = states_from_json(&text, method)
+            .map_err(|e| UsageError(format!("--driver-state {}: {e}", path.display())))?;
+    }
+    Ok(setup)
+}
+
 /// Runs `gazemap predict`: reads the frames, feeds them to the library's stream predictor and
 /// writes its records.
 pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
-    gazemap_formats::check_output(&args.out, &[&args.model, &args.frames])?;
+    let mut inputs: Vec<&Path> = vec![&args.model, &args.frames];
+    inputs.extend(args.calibration.as_deref());
+    inputs.extend(args.driver_state.as_deref());
+    gazemap_formats::check_output(&args.out, &inputs)?;
     let options = PredictOptions {
         region: args.region.kind(),
         level: args.level,
@@ -742,6 +869,7 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     let bytes = gazemap_formats::read_bytes(&args.model)?;
     let model = GazeModel::from_bytes(&bytes)
         .with_context(|| format!("reading the model {}", args.model.display()))?;
+    let setup = predict_setup(args, &model)?;
     let stdin_name = Path::new("-");
     let input: Box<dyn std::io::Read> = if args.frames == stdin_name {
         Box::new(std::io::stdin().lock())
@@ -757,7 +885,8 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     let reader = FramesReader::from_reader(&args.frames, std::io::BufReader::new(input))?;
     let whole = matches!(options.options().normalization, Normalization::Whole);
     let run = |out: &mut dyn Write| -> anyhow::Result<(usize, usize)> {
-        let mut predictor = StreamPredictor::new(&model, options);
+        let mut predictor = StreamPredictor::with_setup(&model, options, setup)
+            .map_err(|e| UsageError(e.to_string()))?;
         let mut written = 0usize;
         let mut skipped = 0usize;
         // Frames written without a prediction, by reason (a driver and phase whose statistics
@@ -789,7 +918,11 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             };
             emit(out, predictor.push(r)?)?;
         }
-        emit(out, predictor.finish()?)?;
+        let (last, states) = predictor.finish_with_states()?;
+        emit(out, last)?;
+        if let Some(path) = &args.driver_state {
+            write_text_atomic(path, &states_to_json(&states))?;
+        }
         // In running mode the first frames of every driver wait for the warm-up (documented);
         // with whole-input statistics a frame without a prediction is worth a warning.
         if whole {

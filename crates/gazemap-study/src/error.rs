@@ -175,6 +175,13 @@ pub enum StudyError {
         #[source]
         source: GeometryError,
     },
+    /// A saved driver state (`--driver-state`) cannot be used: wrong schema, another
+    /// normalization than the model's, inconsistent contents.
+    #[error("driver state: {message}")]
+    DriverState {
+        /// What is wrong.
+        message: String,
+    },
     /// The vision pipeline of the video path failed (a detector that cannot be set up, an
     /// invalid rendering or fusion parameter).
     #[error("video path: {context}: {source}")]
@@ -206,6 +213,7 @@ impl StudyError {
             | StudyError::DriverMissingPhase { .. }
             | StudyError::ModelFile { .. }
             | StudyError::PhaseNotModelled { .. }
+            | StudyError::DriverState { .. }
             // A head at a marker's position, or a non-finite pose: the data are at fault.
             | StudyError::Geometry { .. } => true,
             StudyError::Figure { .. } => false,

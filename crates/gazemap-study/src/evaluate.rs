@@ -378,6 +378,8 @@ pub struct PhaseEvaluation {
 pub struct Evaluation {
     /// The model options.
     pub model: crate::model::GazeModelParams,
+    /// The normalization's location and scale (issue 16; not among the serialized options).
+    pub pose_normalization: crate::PoseNormalization,
     /// The region definition.
     pub region: RegionKind,
     /// The training frames that measured the train split.
@@ -410,7 +412,15 @@ fn prepare(
     let normalization = options.model.params().normalization;
     // Unknown markers first (they are errors even on frames without a pose).
     crate::targets::labelled_targets(records.iter(), markers)?;
-    let normalizer = Normalizer::fit(records.iter(), normalization)?;
+    let method = options.model.params().pose_normalization;
+    // Road-anchored: every driver's own road pose; the scale pooled over all drivers here is
+    // replaced in each fold by that of the fold's training drivers (`run_job`).
+    let scales = if method.uses_pooled_scale() {
+        crate::pose_norm::pooled_scales(records.iter(), normalization)?
+    } else {
+        BTreeMap::new()
+    };
+    let normalizer = Normalizer::fit_method(records.iter(), normalization, method, &scales)?;
     let samples = normalizer.samples(records.iter(), markers)?;
     if samples.is_empty() {
         return Err(StudyError::NoLabelledFrames {
@@ -501,15 +511,46 @@ pub fn evaluate(
             m.entry(s.phase).or_insert_with(Vec::new).push(s);
             m
         });
+    // Road-anchored: each driver's Eq. 1 statistics, whose pooled σ over a fold's training
+    // drivers scales that fold (the held-out driver's spread never enters it).
+    let driver_stats = options
+        .model
+        .params()
+        .pose_normalization
+        .uses_pooled_scale()
+        .then(|| crate::normalize::group_stats(records.iter(), options.model.params().normalization));
     let results: Vec<(FoldResult, Option<FigureData>)> = jobs
         .par_iter()
         .map(|&(phase, k, driver)| {
             let keep_figure = k == options.figure_fold;
             let stream = ((phase as u64) << 32) | k as u64;
+            let fold = match &driver_stats {
+                None => None,
+                Some(stats) => {
+                    let scale = crate::pose_norm::pooled_scale(
+                        stats
+                            .iter()
+                            .filter(|((d, p), _)| *p == phase && d != driver)
+                            .filter_map(|(_, s)| s.as_ref().ok()),
+                    )
+                    .ok_or_else(|| StudyError::NoLabelledFrames {
+                        what: format!("the training drivers of the {phase} fold of {driver}"),
+                    })?;
+                    crate::pose_norm::check_scale(phase, &scale)?;
+                    let n = prepared.normalizer.with_scale(phase, scale);
+                    let samples =
+                        n.samples(records.iter().filter(|r| r.phase == phase), markers)?;
+                    Some((n, samples))
+                }
+            };
+            let (normalizer, samples): (&Normalizer, Vec<&Sample>) = match &fold {
+                Some((n, s)) => (n, s.iter().collect()),
+                None => (&prepared.normalizer, by_phase[&phase].clone()),
+            };
             let r = run_fold(
-                &by_phase[&phase],
+                &samples,
                 driver,
-                &prepared.normalizer,
+                normalizer,
                 options,
                 keep_figure,
                 stream,
@@ -543,6 +584,7 @@ pub fn evaluate(
     }
     Ok(Evaluation {
         model: *options.model.params(),
+        pose_normalization: options.model.params().pose_normalization,
         region: options.region,
         train_sample: options.train_sample,
         phases,

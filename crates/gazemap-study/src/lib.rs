@@ -13,6 +13,11 @@
 //! - [`targets`]: θ, φ of the unit vector from the measured head position to the marker.
 //! - [`normalize`]: Eq. 1 per driver and phase, with the statistics' frame selection and the
 //!   marker mapping as explicit options ([`NormalizationOptions`]).
+//! - [`transfer`]: train on the protocol, test on simulated drives of held-out drivers (road-ahead
+//!   bias and spread, coverage on glance frames, off-road precision and recall per frame);
+//!   [`driver_state`]: a stream's per-driver normalization state, saved and loaded.
+//! - [`pose_norm`]: the four normalizations ([`PoseNormalization`]: Eq. 1, calibration
+//!   segment, road-anchored, offset) and the robust road-ahead pose ([`RoadPoseEstimator`]).
 //!
 //! - [`model`]: the gaze model — [`GazeModelParams`] (presets `paper` and `full`) →
 //!   `check()` → `fit` → [`GazeModel`] (a θ/φ GP pair per phase), predicting a
@@ -66,16 +71,19 @@
 //! # Ok::<(), gazemap_study::StudyError>(())
 //! ```
 
+pub mod driver_state;
 mod error;
 pub mod evaluate;
 pub mod figure;
 pub mod model;
 pub mod normalize;
+pub mod pose_norm;
 pub mod region;
 pub mod report;
 pub mod simulator;
 pub mod stream;
 pub mod targets;
+pub mod transfer;
 pub mod video;
 
 pub use error::StudyError;
@@ -84,7 +92,8 @@ pub use evaluate::{
 };
 pub use model::{GazeModel, GazeModelParams, Preset, SparseMethod, ValidGazeModelParams};
 pub use normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, StatsFrames};
+pub use pose_norm::{PoseNormalization, RoadPoseEstimator};
 pub use region::{ConfidenceRegion, GazeDistribution, RegionKind};
 pub use simulator::config::{Config, DEFAULT_STUDY_TOML};
 pub use simulator::{RecordingSummary, SimulatedStudy, simulate};
-pub use stream::{Normalization, PredictOptions, StreamPredictor};
+pub use stream::{Normalization, PredictOptions, StreamPredictor, StreamSetup};

@@ -37,6 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::StudyError;
 use crate::normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, Sample};
+use crate::pose_norm::{PoseNormalization, check_scale, pooled_scales};
 use crate::region::GazeDistribution;
 
 /// The GP configuration of a gaze model.
@@ -87,6 +88,10 @@ pub struct GazeModelParams {
     pub inducing: usize,
     /// `Full`: frames of the hyperparameter search.
     pub search_frames: usize,
+    /// Location and scale of the normalization (issue 16; default Eq. 1). Stored in the model
+    /// file's own `pose_normalization` field, not among these options.
+    #[serde(skip)]
+    pub pose_normalization: PoseNormalization,
 }
 
 impl Default for GazeModelParams {
@@ -106,7 +111,13 @@ impl GazeModelParams {
             sparse: SparseMethod::Vfe,
             inducing: 128,
             search_frames: 6000,
+            pose_normalization: PoseNormalization::Eq1,
         }
+    }
+    /// Location and scale of the normalization ([`PoseNormalization`]).
+    pub fn pose_normalization(mut self, m: PoseNormalization) -> Self {
+        self.pose_normalization = m;
+        self
     }
     /// Normalization options.
     pub fn normalization(mut self, n: NormalizationOptions) -> Self {
@@ -324,7 +335,18 @@ impl ValidGazeModelParams {
         markers: &MarkerSet,
         observer: &mut dyn FnMut(Phase, Angle, &gazemap_gp::FitEvent),
     ) -> Result<GazeModel, StudyError> {
-        let normalizer = Normalizer::fit(records.clone(), self.0.normalization)?;
+        let method = self.0.pose_normalization;
+        let pose_scale = if method.uses_pooled_scale() {
+            let scales = pooled_scales(records.clone(), self.0.normalization)?;
+            for (phase, s) in &scales {
+                check_scale(*phase, s)?;
+            }
+            scales
+        } else {
+            BTreeMap::new()
+        };
+        let normalizer =
+            Normalizer::fit_method(records.clone(), self.0.normalization, method, &pose_scale)?;
         let samples = normalizer.samples(records, markers)?;
         let mut phases = BTreeMap::new();
         for phase in Phase::ALL {
@@ -343,6 +365,7 @@ impl ValidGazeModelParams {
         Ok(GazeModel {
             params: self.0,
             phases,
+            pose_scale,
         })
     }
 }
@@ -352,6 +375,23 @@ impl ValidGazeModelParams {
 pub struct GazeModel {
     params: GazeModelParams,
     phases: BTreeMap<Phase, PhaseModel>,
+    /// The training drivers' pooled within-driver σ per phase (road-anchored only).
+    pose_scale: BTreeMap<Phase, [f64; 6]>,
+}
+
+/// Schema of the model file's `pose_normalization` field (issue 16). A file without the field
+/// (written before it) reads as Eq. 1.
+pub const POSE_NORMALIZATION_SCHEMA: &str = "gazemap.pose_normalization/1";
+
+/// The model file's `pose_normalization` field: the method and, for road-anchored, the pooled
+/// scale of each phase (metres and radians, `[x, y, z, α, β, γ]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseNormalizationHeader {
+    schema: String,
+    method: PoseNormalization,
+    #[serde(default)]
+    scale: BTreeMap<Phase, [f64; 6]>,
 }
 
 /// Schema name of serialized gaze models.
@@ -367,6 +407,8 @@ struct Header {
     schema: String,
     params: GazeModelParams,
     phases: Vec<PhaseHeader>,
+    #[serde(default)]
+    pose_normalization: Option<PoseNormalizationHeader>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -398,7 +440,27 @@ impl GazeModel {
 
     /// Builds a model from fitted phase models.
     pub fn from_phases(params: GazeModelParams, phases: BTreeMap<Phase, PhaseModel>) -> Self {
-        Self { params, phases }
+        Self {
+            params,
+            phases,
+            pose_scale: BTreeMap::new(),
+        }
+    }
+
+    /// The same model with the pooled scale of road-anchored normalization (per phase).
+    pub fn with_pose_scale(mut self, pose_scale: BTreeMap<Phase, [f64; 6]>) -> Self {
+        self.pose_scale = pose_scale;
+        self
+    }
+
+    /// The normalization's method ([`GazeModelParams::pose_normalization`]).
+    pub fn pose_normalization(&self) -> PoseNormalization {
+        self.params.pose_normalization
+    }
+
+    /// The pooled scale per phase (road-anchored; empty otherwise).
+    pub fn pose_scale(&self) -> &BTreeMap<Phase, [f64; 6]> {
+        &self.pose_scale
     }
 
     /// Serializes: magic, a JSON header (schema, options, training drivers), then each GP in
@@ -428,6 +490,11 @@ impl GazeModel {
             schema: MODEL_SCHEMA.to_owned(),
             params: self.params,
             phases,
+            pose_normalization: Some(PoseNormalizationHeader {
+                schema: POSE_NORMALIZATION_SCHEMA.to_owned(),
+                method: self.params.pose_normalization,
+                scale: self.pose_scale.clone(),
+            }),
         };
         let json = serde_json::to_vec(&header).expect("the header serializes");
         let mut out = Vec::with_capacity(MODEL_MAGIC.len() + 8 + json.len() + bodies.len());
@@ -510,9 +577,30 @@ impl GazeModel {
         if !body.is_empty() {
             return Err(bad(format!("{} trailing bytes", body.len())));
         }
+        let mut params = header.params;
+        let mut pose_scale = BTreeMap::new();
+        if let Some(n) = header.pose_normalization {
+            if n.schema != POSE_NORMALIZATION_SCHEMA {
+                return Err(bad(format!(
+                    "pose_normalization schema {:?}, this build reads {POSE_NORMALIZATION_SCHEMA:?}",
+                    n.schema
+                )));
+            }
+            if n.method.uses_pooled_scale() {
+                for phase in phases.keys() {
+                    let s = n.scale.get(phase).ok_or_else(|| {
+                        bad(format!("road-anchored model without a pooled scale for {phase}"))
+                    })?;
+                    check_scale(*phase, s).map_err(|e| bad(e.to_string()))?;
+                }
+            }
+            params.pose_normalization = n.method;
+            pose_scale = n.scale;
+        }
         Ok(Self {
-            params: header.params,
+            params,
             phases,
+            pose_scale,
         })
     }
 }

@@ -116,7 +116,7 @@ impl Default for NormalizationOptions {
 }
 
 /// Mean and sample standard deviation of the six pose parameters over some frames.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PoseStats {
     /// μ of `[x, y, z, α, β, γ]` (metres, radians).
     pub mean: [f64; 6],
@@ -285,6 +285,35 @@ impl Normalizer {
             stats.insert(key, s?);
         }
         Ok(Self { options, stats })
+    }
+
+    /// Computes the statistics of every driver and phase under one of the four
+    /// normalizations ([`crate::pose_norm::method_stats`]; `scales`: the pooled scale per phase
+    /// of [`crate::PoseNormalization::RoadAnchored`]). Eq. 1 and the calibration segment give
+    /// exactly [`Normalizer::fit`].
+    pub fn fit_method<'a>(
+        records: impl IntoIterator<Item = &'a FrameRecord>,
+        options: NormalizationOptions,
+        method: crate::PoseNormalization,
+        scales: &BTreeMap<Phase, [f64; 6]>,
+    ) -> Result<Self, StudyError> {
+        let mut stats = BTreeMap::new();
+        for (key, s) in crate::pose_norm::method_stats(records, options, method, scales) {
+            stats.insert(key, s?);
+        }
+        Ok(Self { options, stats })
+    }
+
+    /// The same normalizer with the scale of every group of `phase` replaced (the pooled
+    /// scale of a fold's training drivers, road-anchored).
+    pub fn with_scale(&self, phase: Phase, scale: [f64; 6]) -> Self {
+        let mut out = self.clone();
+        for ((_, p), s) in out.stats.iter_mut() {
+            if *p == phase {
+                s.sd = scale;
+            }
+        }
+        out
     }
 
     /// The options.

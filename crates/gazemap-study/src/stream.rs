@@ -32,8 +32,10 @@ use gazemap_geometry::{GazeAngles, HeadPose};
 use serde_json::{Map, Value, json};
 
 use crate::StudyError;
+use crate::driver_state::{DriverState, DriverStates};
 use crate::model::{GazeModel, PhaseModel, TargetFrame};
 use crate::normalize::{MarkerMapping, PoseStats, group_stats};
+use crate::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization, road_stats};
 use crate::region::{ConfidenceRegion, GazeDistribution, RegionKind};
 
 /// How a stream is normalized (see the module documentation).
@@ -107,7 +109,7 @@ impl ValidPredictOptions {
 }
 
 /// Welford's running mean and sample variance of the six pose parameters.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunningStats {
     n: usize,
     mean: [f64; 6],
@@ -193,6 +195,11 @@ pub struct PredictedFrame {
     pub outcome: Outcome,
     /// The model's angle space (`driver_camera`, `eq1_scaled`, `mean_head_frame`).
     pub space: &'static str,
+    /// The frame came while its driver's normalization was still calibrating (Eq. 1's and the
+    /// calibration segment's warm-up frames, held back and predicted when it ends; the first
+    /// `warmup_s` seconds of a road-anchored or offset normalization, predicted at once with
+    /// the road pose found so far). Never in whole-input mode.
+    pub calibrating: bool,
 }
 
 impl PredictedFrame {
@@ -209,6 +216,7 @@ impl PredictedFrame {
             "missing".into(),
             matches!(self.outcome, Outcome::Missing).into(),
         );
+        o.insert("calibrating".into(), self.calibrating.into());
         match &self.outcome {
             Outcome::Missing => {}
             Outcome::NoStatistics { reason } => {
@@ -265,6 +273,42 @@ struct Running {
     live: bool,
 }
 
+/// How a stream is normalized beyond [`PredictOptions`] (issue 16): the method, its warm-up,
+/// where calibration segments come from, and the saved driver states to start from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamSetup {
+    /// The normalization (`None`: the model's). Must be compatible with the model's
+    /// ([`PoseNormalization::compatible_with`]).
+    pub method: Option<PoseNormalization>,
+    /// Road-anchored and offset: seconds of driving with a head pose before a driver stops
+    /// calibrating.
+    pub warmup_s: f64,
+    /// Calibration segment: the statistics of each driver and phase from a calibration
+    /// recording (e.g. the protocol), used from the first frame.
+    pub calibration: BTreeMap<(String, Phase), PoseStats>,
+    /// Calibration segment: the frames `[start, end)` of each driver and phase of the input
+    /// that are its calibration (e.g. the first minutes of a drive).
+    pub calibration_frames: Option<(u64, u64)>,
+    /// Saved states to continue from.
+    pub states: DriverStates,
+    /// Keep the driver states (to save them): the state path is used even for Eq. 1.
+    pub keep_states: bool,
+}
+
+impl Default for StreamSetup {
+    /// The model's method, [`DEFAULT_WARMUP_S`], no calibration, no states.
+    fn default() -> Self {
+        Self {
+            method: None,
+            warmup_s: DEFAULT_WARMUP_S,
+            calibration: BTreeMap::new(),
+            calibration_frames: None,
+            states: DriverStates::new(),
+            keep_states: false,
+        }
+    }
+}
+
 /// Predicts a stream of frames (see the module documentation).
 #[derive(Debug)]
 pub struct StreamPredictor<'m> {
@@ -272,6 +316,11 @@ pub struct StreamPredictor<'m> {
     options: PredictOptions,
     running: BTreeMap<(String, Phase), Running>,
     buffer: Vec<FrameRecord>,
+    method: PoseNormalization,
+    setup: StreamSetup,
+    /// Whether the driver-state path runs (any method but Eq. 1, or states kept).
+    stateful: bool,
+    held: BTreeMap<(String, Phase), Vec<FrameRecord>>,
 }
 
 /// Why running statistics are missing.
@@ -281,12 +330,80 @@ const NO_RUNNING_STATS: &str =
 impl<'m> StreamPredictor<'m> {
     /// A predictor with a model and checked options.
     pub fn new(model: &'m GazeModel, options: ValidPredictOptions) -> Self {
+        let method = model.pose_normalization();
         Self {
             model,
             options: options.0,
             running: BTreeMap::new(),
             buffer: Vec::new(),
+            method,
+            stateful: method != PoseNormalization::Eq1,
+            setup: StreamSetup::default(),
+            held: BTreeMap::new(),
         }
+    }
+
+    /// A predictor with a normalization setup: the method (checked against the model's),
+    /// calibration sources and saved driver states.
+    pub fn with_setup(
+        model: &'m GazeModel,
+        options: ValidPredictOptions,
+        setup: StreamSetup,
+    ) -> Result<Self, StudyError> {
+        let trained = model.pose_normalization();
+        let method = setup.method.unwrap_or(trained);
+        if !trained.compatible_with(method) {
+            return Err(StudyError::InvalidModelOption {
+                key: "pose-normalization".to_owned(),
+                value: method.as_str().to_owned(),
+                reason: format!(
+                    "the model was trained with the {} normalization, whose inputs differ",
+                    trained.as_str()
+                ),
+            });
+        }
+        if !(setup.warmup_s.is_finite() && setup.warmup_s >= 0.0) {
+            return Err(StudyError::InvalidModelOption {
+                key: "warmup-s".to_owned(),
+                value: setup.warmup_s.to_string(),
+                reason: "must be a non-negative number of seconds".to_owned(),
+            });
+        }
+        if let Some((a, b)) = setup.calibration_frames
+            && a >= b
+        {
+            return Err(StudyError::InvalidModelOption {
+                key: "calibration-frames".to_owned(),
+                value: format!("{a}:{b}"),
+                reason: "the range is empty (START:END, END excluded)".to_owned(),
+            });
+        }
+        if let Some(s) = setup.states.values().find(|s| s.method != method) {
+            return Err(StudyError::DriverState {
+                message: format!(
+                    "driver {}, {}: saved for the {} normalization, the prediction uses {}",
+                    s.driver,
+                    s.phase,
+                    s.method.as_str(),
+                    method.as_str()
+                ),
+            });
+        }
+        let mut p = Self::new(model, options);
+        p.method = method;
+        p.stateful = method != PoseNormalization::Eq1 || setup.keep_states;
+        p.setup = setup;
+        Ok(p)
+    }
+
+    /// The normalization in use.
+    pub fn pose_normalization(&self) -> PoseNormalization {
+        self.method
+    }
+
+    /// The driver states so far (the state path: any method but Eq. 1, or states kept).
+    pub fn states(&self) -> &DriverStates {
+        &self.setup.states
     }
 
     /// The model's angle space, as named in the output.
@@ -298,6 +415,9 @@ impl<'m> StreamPredictor<'m> {
     /// one, or the held frames of its driver and phase when its warm-up ends; whole mode:
     /// none).
     pub fn push(&mut self, record: FrameRecord) -> Result<Vec<PredictedFrame>, StudyError> {
+        if self.stateful {
+            return self.push_stateful(record);
+        }
         let Normalization::Running { warmup } = self.options.normalization else {
             self.buffer.push(record);
             return Ok(Vec::new());
@@ -322,7 +442,10 @@ impl<'m> StreamPredictor<'m> {
         {
             s.live = true;
             let held = std::mem::take(&mut s.held);
-            return held.iter().map(|h| self.one(h, Some(&stats))).collect();
+            return held
+                .iter()
+                .map(|h| self.one(h, Some(&stats)).map(calibrating))
+                .collect();
         }
         Ok(Vec::new())
     }
@@ -330,17 +453,29 @@ impl<'m> StreamPredictor<'m> {
     /// Ends the stream: running mode predicts the frames still held with what statistics
     /// there are; whole mode computes the statistics of the whole input and predicts every
     /// frame, in input order.
-    pub fn finish(mut self) -> Result<Vec<PredictedFrame>, StudyError> {
+    pub fn finish(self) -> Result<Vec<PredictedFrame>, StudyError> {
+        Ok(self.finish_with_states()?.0)
+    }
+
+    /// [`StreamPredictor::finish`], also returning the driver states at the end of the stream
+    /// (to save; empty on the Eq. 1 path without [`StreamSetup::keep_states`]).
+    pub fn finish_with_states(
+        mut self,
+    ) -> Result<(Vec<PredictedFrame>, DriverStates), StudyError> {
+        if self.stateful {
+            let out = self.finish_stateful()?;
+            return Ok((out, std::mem::take(&mut self.setup.states)));
+        }
         if let Normalization::Running { .. } = self.options.normalization {
             let running = std::mem::take(&mut self.running);
             let mut out = Vec::new();
             for s in running.into_values() {
                 let stats = s.stats.stats();
                 for h in &s.held {
-                    out.push(self.one(h, stats.as_ref())?);
+                    out.push(self.one(h, stats.as_ref()).map(calibrating)?);
                 }
             }
-            return Ok(out);
+            return Ok((out, DriverStates::new()));
         }
         let buffer = std::mem::take(&mut self.buffer);
         let stats = group_stats(buffer.iter(), self.model.params().normalization);
@@ -382,7 +517,8 @@ impl<'m> StreamPredictor<'m> {
                 };
                 Ok(self.frame(r, outcome))
             })
-            .collect()
+            .collect::<Result<Vec<_>, StudyError>>()
+            .map(|out| (out, DriverStates::new()))
     }
 
     fn phase_model(&self, phase: Phase) -> Result<&'m PhaseModel, StudyError> {
@@ -407,6 +543,7 @@ impl<'m> StreamPredictor<'m> {
             time_s: r.time_s,
             outcome,
             space: self.space(),
+            calibrating: false,
         }
     }
 
@@ -455,6 +592,239 @@ impl<'m> StreamPredictor<'m> {
             }
         };
         Ok(self.frame(r, outcome))
+    }
+}
+
+/// Marks a record as predicted while its driver's normalization was calibrating.
+fn calibrating(mut f: PredictedFrame) -> PredictedFrame {
+    f.calibrating = true;
+    f
+}
+
+/// What the state path decides for a frame.
+enum Decision {
+    /// Predict now with these statistics (or say why there are none).
+    Now(Option<PoseStats>, bool, Option<String>),
+    /// Hold the frame until the warm-up or calibration segment ends.
+    Hold,
+    /// The warm-up or segment ended with this frame: release the held frames (calibrating)
+    /// and this one, with these statistics.
+    Release(Option<PoseStats>, Option<String>),
+}
+
+/// The state path (issue 16): every normalization through the per-driver [`DriverState`].
+impl StreamPredictor<'_> {
+    fn key(r: &FrameRecord) -> (String, Phase) {
+        (r.driver.clone(), r.phase)
+    }
+
+    /// Updates the driver's state with a frame.
+    fn update_state(&mut self, r: &FrameRecord) {
+        let selected = self
+            .model
+            .params()
+            .normalization
+            .stats_frames(r.phase)
+            .selects(r);
+        let method = self.method;
+        let from_file = self.setup.calibration.get(&Self::key(r)).copied();
+        let range = self.setup.calibration_frames;
+        let state = self
+            .setup
+            .states
+            .entry(Self::key(r))
+            .or_insert_with(|| DriverState::new(&r.driver, r.phase, method));
+        if method == PoseNormalization::Calibration
+            && let Some(c) = from_file
+        {
+            state.calibration = Some(c);
+        }
+        state.push(r, selected, range);
+    }
+
+    /// The statistics a driver's state gives now, or why there are none.
+    fn state_stats(&self, key: &(String, Phase)) -> (Option<PoseStats>, Option<String>) {
+        let Some(state) = self.setup.states.get(key) else {
+            return (None, Some(NO_RUNNING_STATS.to_owned()));
+        };
+        match self.method {
+            PoseNormalization::Eq1 => (state.running.stats(), Some(NO_RUNNING_STATS.to_owned())),
+            PoseNormalization::RoadAnchored | PoseNormalization::Offset => (
+                state.road.estimate().and_then(|road| {
+                    road_stats(self.method, &road, self.model.pose_scale().get(&key.1))
+                }),
+                Some(format!(
+                    "no normalization statistics: no head pose of driver {} yet, or the model has \
+                     no pooled scale for {}",
+                    key.0, key.1
+                )),
+            ),
+            PoseNormalization::Calibration => match state.calibration {
+                Some(c) => (Some(c), None),
+                None => (
+                    state.running.stats(),
+                    Some(format!(
+                        "no calibration for driver {}, {}: give --calibration, --calibration-frames \
+                         (whose frames need two poses that vary) or a --driver-state holding one",
+                        key.0, key.1
+                    )),
+                ),
+            },
+        }
+    }
+
+    fn decide(&mut self, r: &FrameRecord) -> Decision {
+        let key = Self::key(r);
+        let (stats, why) = self.state_stats(&key);
+        let state = &self.setup.states[&key];
+        let held = self.held.get(&key).is_some_and(|h| !h.is_empty());
+        match self.method {
+            PoseNormalization::RoadAnchored | PoseNormalization::Offset => {
+                Decision::Now(stats, state.seconds < self.setup.warmup_s, why)
+            }
+            PoseNormalization::Eq1 => {
+                let Normalization::Running { warmup } = self.options.normalization else {
+                    return Decision::Hold;
+                };
+                if state.running.frames() >= warmup && stats.is_some() {
+                    if held {
+                        Decision::Release(stats, why)
+                    } else {
+                        Decision::Now(stats, false, why)
+                    }
+                } else {
+                    Decision::Hold
+                }
+            }
+            PoseNormalization::Calibration => {
+                if state.calibration.is_some() {
+                    return if held {
+                        Decision::Release(stats, why)
+                    } else {
+                        Decision::Now(stats, false, why)
+                    };
+                }
+                match self.setup.calibration_frames {
+                    Some((_, end)) if r.frame < end => Decision::Hold,
+                    Some(_) => {
+                        // The segment is over: its statistics, fixed from now on.
+                        let c = self.setup.states[&key].running.stats();
+                        let state = self.setup.states.get_mut(&key).expect("updated above");
+                        state.calibration = c;
+                        let (stats, why) = self.state_stats(&key);
+                        Decision::Release(stats, why)
+                    }
+                    None => Decision::Now(None, false, why),
+                }
+            }
+        }
+    }
+
+    fn one_with(
+        &self,
+        r: &FrameRecord,
+        stats: Option<&PoseStats>,
+        why: Option<&str>,
+    ) -> Result<PredictedFrame, StudyError> {
+        let mut f = self.one(r, stats)?;
+        if let (Outcome::NoStatistics { reason }, Some(why)) = (&mut f.outcome, why) {
+            *reason = why.to_owned();
+        }
+        Ok(f)
+    }
+
+    fn push_stateful(&mut self, record: FrameRecord) -> Result<Vec<PredictedFrame>, StudyError> {
+        self.update_state(&record);
+        if matches!(self.options.normalization, Normalization::Whole) {
+            self.buffer.push(record);
+            return Ok(Vec::new());
+        }
+        match self.decide(&record) {
+            Decision::Now(stats, cal, why) => {
+                let f = self.one_with(&record, stats.as_ref(), why.as_deref())?;
+                Ok(vec![if cal { calibrating(f) } else { f }])
+            }
+            Decision::Hold => {
+                self.held
+                    .entry(Self::key(&record))
+                    .or_default()
+                    .push(record);
+                Ok(Vec::new())
+            }
+            Decision::Release(stats, why) => {
+                let held = self.held.remove(&Self::key(&record)).unwrap_or_default();
+                let mut out = Vec::with_capacity(held.len() + 1);
+                for h in &held {
+                    out.push(calibrating(self.one_with(h, stats.as_ref(), why.as_deref())?));
+                }
+                out.push(self.one_with(&record, stats.as_ref(), why.as_deref())?);
+                Ok(out)
+            }
+        }
+    }
+
+    fn finish_stateful(&mut self) -> Result<Vec<PredictedFrame>, StudyError> {
+        // A calibration segment still open ends with the stream.
+        if self.method == PoseNormalization::Calibration && self.setup.calibration_frames.is_some() {
+            for s in self.setup.states.values_mut() {
+                if s.calibration.is_none() {
+                    s.calibration = s.running.stats();
+                }
+            }
+        }
+        if let Normalization::Running { .. } = self.options.normalization {
+            let held = std::mem::take(&mut self.held);
+            let mut out = Vec::new();
+            for (key, frames) in held {
+                let (stats, why) = self.state_stats(&key);
+                for h in &frames {
+                    out.push(calibrating(self.one_with(h, stats.as_ref(), why.as_deref())?));
+                }
+            }
+            return Ok(out);
+        }
+        // Whole input: every driver's statistics at the end of the input (the states took every
+        // frame in `push`), every frame predicted with them, batched per phase, in input order.
+        let buffer = std::mem::take(&mut self.buffer);
+        let mut stats: BTreeMap<(String, Phase), (Option<PoseStats>, Option<String>)> =
+            BTreeMap::new();
+        for key in self.setup.states.keys() {
+            stats.insert(key.clone(), self.state_stats(key));
+        }
+        let mut inputs: BTreeMap<Phase, (Vec<usize>, Vec<[f64; 6]>)> = BTreeMap::new();
+        for (i, r) in buffer.iter().enumerate() {
+            if let (Some(pose), Some((Some(s), _))) = (&r.pose, stats.get(&Self::key(r))) {
+                let e = inputs.entry(r.phase).or_default();
+                e.0.push(i);
+                e.1.push(s.normalize(pose));
+            }
+        }
+        let mut predicted: Vec<Option<([f64; 6], GazeDistribution)>> = vec![None; buffer.len()];
+        for (phase, (idx, x)) in &inputs {
+            let d = self.phase_model(*phase)?.predict(x)?;
+            for ((i, x), d) in idx.iter().zip(x).zip(d) {
+                predicted[*i] = Some((*x, d));
+            }
+        }
+        buffer
+            .iter()
+            .zip(predicted)
+            .map(|(r, p)| {
+                let outcome = match (&r.pose, stats.get(&Self::key(r)), p) {
+                    (None, _, _) => Outcome::Missing,
+                    (Some(pose), Some((Some(s), _)), Some((input, d))) => {
+                        self.outcome(input, d, s, *pose)?
+                    }
+                    (Some(_), Some((None, Some(why))), _) => Outcome::NoStatistics {
+                        reason: why.clone(),
+                    },
+                    (Some(_), _, _) => Outcome::NoStatistics {
+                        reason: NO_RUNNING_STATS.to_owned(),
+                    },
+                };
+                Ok(self.frame(r, outcome))
+            })
+            .collect()
     }
 }
 

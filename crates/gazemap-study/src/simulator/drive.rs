@@ -278,6 +278,12 @@ pub struct DriveRecording {
     pub truth: Vec<Option<u32>>,
     /// The true glances, road glances included, in time order.
     pub glances: Vec<DriveGlance>,
+    /// Per frame: the gaze rests on its target — a fixation of the marker of `truth`, or the
+    /// road between glances — rather than shifting toward or away from it.
+    pub steady: Vec<bool>,
+    /// The driver's road-ahead gaze direction (straight ahead of the neutral face) in the
+    /// driver-camera frame.
+    pub road_camera: GazeAngles,
 }
 
 /// Simulates a drive of the study's driver `index` (the same person as in [`crate::simulate`]:
@@ -481,6 +487,7 @@ fn simulate_with(
     let n_frames = (duration_s / dt).floor() as usize;
     let mut frames = Vec::with_capacity(n_frames);
     let mut truth = Vec::with_capacity(n_frames);
+    let mut steady = Vec::with_capacity(n_frames);
     let mut seg = 0;
     for k in 0..n_frames {
         let time_s = k as f64 * dt;
@@ -495,6 +502,7 @@ fn simulate_with(
         let camera_from_true_head: Transform<DriverCamera, TrueHead> =
             camera_from_vehicle.compose(&body.vehicle_from_head(&state));
         let reading = measurement.read(&camera_from_true_head, rng);
+        steady.push(matches!(s.kind, SegmentKind::Fixation | SegmentKind::Road));
         truth.push(match s.kind {
             SegmentKind::ToMarker | SegmentKind::Fixation => {
                 Some(looks[s.look.expect("a glance segment belongs to a look")].marker)
@@ -512,11 +520,20 @@ fn simulate_with(
             residual: reading.residual,
         });
     }
+    let road_camera =
+        GazeAngles::from_direction(&camera_from_vehicle.transform_vector(&road)).map_err(
+            |source| StudyError::Geometry {
+                context: format!("road direction of driver {}", driver.id),
+                source,
+            },
+        )?;
     Ok(DriveRecording {
         driver: driver.id.clone(),
         frames,
         truth,
         glances: all,
+        steady,
+        road_camera,
     })
 }
 

@@ -5,6 +5,7 @@
 
 mod evaluation;
 mod normalization;
+mod pose_norm;
 mod simulator;
 mod stream;
 mod support;
