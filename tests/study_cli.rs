@@ -441,3 +441,80 @@ fn the_paper_preset_runs_in_the_demo_with_a_train_sample() {
     ]);
     assert_bad_input(&bad, &["--train-sample", "lots"]);
 }
+
+/// A road-anchored model of the small recording (issue 16).
+fn road_model() -> &'static Path {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let (dir, _) = small_recording();
+        let model = dir.path().join("road.model");
+        let o = gazemap(&[
+            "train",
+            "--frames",
+            dir.path().join("frames.csv").to_str().unwrap(),
+            "--markers",
+            dir.path().join("markers.json").to_str().unwrap(),
+            "--inducing",
+            "16",
+            "--search-frames",
+            "400",
+            "--pose-normalization",
+            "road-anchored",
+            "--out",
+            model.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        model
+    })
+}
+
+#[test]
+fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() {
+    let (dir, frames) = small_recording();
+    let model = road_model();
+    let state = dir.path().join("drivers.json");
+    let _ = std::fs::remove_file(&state);
+    let input: String = frames.lines().take(401).collect::<Vec<_>>().join("\n") + "\n";
+    let state_arg = ["--driver-state", state.to_str().unwrap(), "--warmup-s", "5"];
+    let first = predict_stdin(model, &input, &state_arg);
+    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
+    let lines = json_lines(&first);
+    assert_eq!(lines.len(), 400, "every frame at once, none held back");
+    assert_eq!(lines[0]["calibrating"], true, "{}", lines[0]);
+    assert_eq!(lines[399]["calibrating"], false, "{}", lines[399]);
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert_eq!(saved["schema"], "gazemap.driver_state/1");
+    assert_eq!(saved["drivers"][0]["method"], "road_anchored");
+    // The known driver is calibrated from the first frame of the next run.
+    let again = predict_stdin(model, &input, &state_arg);
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    assert!(json_lines(&again).iter().all(|r| r["calibrating"] == false));
+    // A normalization the model was not trained with is a usage error; so is a calibration
+    // file for another normalization.
+    let o = predict_stdin(small_model(), &input, &["--pose-normalization", "offset"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("trained with the eq1"), "{}", stderr(&o));
+    let cal = dir.path().join("frames.csv");
+    let o = predict_stdin(model, &input, &["--calibration", cal.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // Eq. 1's model takes a calibration recording: every frame predicted, none calibrating.
+    let o = predict_stdin(
+        small_model(),
+        &input,
+        &[
+            "--pose-normalization",
+            "calibration",
+            "--calibration",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 400);
+    assert!(
+        lines
+            .iter()
+            .all(|r| r["calibrating"] == false && (r["missing"] == true || r.get("theta_deg").is_some()))
+    );
+}

@@ -24,7 +24,7 @@ use gazemap_maps::{
     DirectionDensity, MapError, MapOptions, MapScene, SceneCamera, Surface, accumulate,
 };
 use gazemap_study::model::TargetFrame;
-use gazemap_study::normalize::group_stats;
+use gazemap_study::pose_norm::method_stats;
 use gazemap_study::stream::{Outcome, space_name};
 use gazemap_study::{
     GazeDistribution, GazeModel, Normalization, PredictOptions, RegionKind, StreamPredictor,
@@ -358,7 +358,13 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
     }
     // Eq. 1's statistics of every driver and phase over the whole input, exactly as `predict
     // --normalization whole`, training and evaluation compute them.
-    let stats = group_stats(all.iter(), model.params().normalization);
+    // (Under the model's normalization: the road pose and pooled scale of road-anchored.)
+    let stats = method_stats(
+        all.iter(),
+        model.params().normalization,
+        model.pose_normalization(),
+        model.pose_scale(),
+    );
     if args.predictions.is_none() {
         // Predict the selected frames only (batched per phase), with those statistics: the
         // same inputs `gazemap predict --normalization whole` gives them.
@@ -726,7 +732,12 @@ pub fn demo_maps(
             predicted.insert((f.phase, f.frame), p.distribution);
         }
     }
-    let stats = group_stats(own.iter(), model.params().normalization);
+    let stats = method_stats(
+        own.iter(),
+        model.params().normalization,
+        model.pose_normalization(),
+        model.pose_scale(),
+    );
     let mapping = model.params().normalization.markers;
     let density_of = |r: &FrameRecord| -> Option<DirectionDensity> {
         let s = stats.get(&(r.driver.clone(), r.phase))?.as_ref().ok()?;

@@ -358,10 +358,27 @@ pub struct TrainArgs {
 ///     gets the inputs the evaluation gives them as a held-out driver. Nothing is written
 ///     before the input ends.
 ///
+/// Location and scale (--pose-normalization; default: the model's, set by `train
+/// --pose-normalization`; docs/model.md, "Normalization on a real drive"):
+///   eq1: Eq. 1 with the statistics above (the paper).
+///   calibration: Eq. 1's statistics from a calibration segment: --calibration CSV (e.g. the
+///     driver's protocol recording; the driver is calibrated from the first frame) or
+///     --calibration-frames START:END of the input (held back until the segment ends).
+///   road-anchored: the driver's road-ahead pose (robust mode of the head's yaw/pitch) and
+///     the training drivers' pooled spread; offset: the pose minus the road-ahead pose. Both
+///     predict from the first frame with the road pose found so far; in running mode a
+///     driver is "calibrating" for the first --warmup-s seconds of driving.
+/// Every record says "calibrating": true or false. --driver-state FILE loads each driver's
+/// state if the file exists and saves every driver's at the end, so a known driver starts
+/// calibrated.
+///
 /// Examples:
 ///   gazemap predict --model gaze.model --frames drive.csv --out gaze.jsonl
 ///   gazemap predict --model gaze.model --frames drive.csv --normalization whole --out gaze.jsonl
 ///   tail -f live.csv | gazemap predict --model gaze.model --frames - --out -
+///   gazemap predict --model road.model --frames drive.csv --driver-state drivers.json --out g.jsonl
+///   gazemap predict --model gaze.model --frames drive.csv --pose-normalization calibration \
+///     --calibration protocol.csv --out gaze.jsonl
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct PredictArgs {

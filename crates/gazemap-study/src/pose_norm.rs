@@ -262,17 +262,23 @@ impl RoadPoseEstimator {
         if self.frames == 0 {
             return None;
         }
-        // The fullest cells (ties: key order), as starts.
-        let mut starts: Vec<(&(i32, i32), &Cell)> = self.cells.iter().collect();
-        starts.sort_by(|a, b| b.1.n.cmp(&a.1.n).then(a.0.cmp(b.0)));
-        starts.truncate(ROAD_STARTS);
-        let tol = 1e-5 * ROAD_BANDWIDTH_DEG.to_radians();
+        // The fullest cells (ties: key order), as starts: one pass keeping the best few.
+        let mut starts: Vec<(&(i32, i32), &Cell)> = Vec::with_capacity(ROAD_STARTS + 1);
+        for (k, c) in &self.cells {
+            if starts.len() == ROAD_STARTS && c.n <= starts[ROAD_STARTS - 1].1.n {
+                continue;
+            }
+            let at = starts.partition_point(|(_, s)| s.n >= c.n);
+            starts.insert(at, (k, c));
+            starts.truncate(ROAD_STARTS);
+        }
+        let tol = 1e-3 * ROAD_BANDWIDTH_DEG.to_radians();
         let mut best: Option<(f64, [f64; 6])> = None;
         for (_, c) in starts {
             let n = c.n as f64;
             let (mut yaw, mut pitch) = (c.sum[YAW] / n, c.sum[PITCH] / n);
             let mut at = self.window(yaw, pitch);
-            for _ in 0..200 {
+            for _ in 0..100 {
                 let (wn, ws) = at;
                 let (ny, np) = (ws[YAW] / wn, ws[PITCH] / wn);
                 let step = (ny - yaw).hypot(np - pitch);
