@@ -494,7 +494,11 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
     // file for another normalization.
     let o = predict_stdin(small_model(), &input, &["--pose-normalization", "offset"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("trained with the eq1"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("trained with the eq1"),
+        "{}",
+        stderr(&o)
+    );
     let cal = dir.path().join("frames.csv");
     let o = predict_stdin(model, &input, &["--calibration", cal.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
@@ -512,9 +516,7 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let lines = json_lines(&o);
     assert_eq!(lines.len(), 400);
-    assert!(
-        lines
-            .iter()
-            .all(|r| r["calibrating"] == false && (r["missing"] == true || r.get("theta_deg").is_some()))
-    );
+    assert!(lines.iter().all(
+        |r| r["calibrating"] == false && (r["missing"] == true || r.get("theta_deg").is_some())
+    ));
 }

@@ -16,8 +16,8 @@ use gazemap_formats::{
     FormatError, FrameRecord, FramesReader, MarkerSet, Phase, read_frames, write_frames,
     write_text_atomic,
 };
-use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::driver_state::{states_from_json, states_to_json};
+use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames, group_stats};
 use gazemap_study::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization};
 use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame};
@@ -838,8 +838,7 @@ fn predict_setup(args: &PredictArgs, model: &GazeModel) -> anyhow::Result<Stream
     if let Some(path) = &args.calibration {
         let file = read_frames(path, None)?;
         report_skipped(&file.skipped);
-        for ((driver, phase), s) in group_stats(file.records.iter(), model.params().normalization)
-        {
+        for ((driver, phase), s) in group_stats(file.records.iter(), model.params().normalization) {
             let s = s.map_err(|e| UsageError(format!("--calibration {}: {e}", path.display())))?;
             setup.calibration.insert((driver, phase), s);
         }

@@ -72,14 +72,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         } else {
             v.method
         };
-        if !models.contains_key(&train_method) {
+        if let std::collections::btree_map::Entry::Vacant(slot) = models.entry(train_method) {
             let t = std::time::Instant::now();
             let params = GazeModelParams::new(Preset::Full)
                 .pose_normalization(train_method)
                 .check()?;
             let m = train_on_protocol(&records, study.markers(), &held_out, &params, train_step)?;
             eprintln!("trained {} in {:.1?}", train_method.as_str(), t.elapsed());
-            models.insert(train_method, m);
+            slot.insert(m);
         }
         let model = &models[&train_method];
         let r = evaluate_transfer(

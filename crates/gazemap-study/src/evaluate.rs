@@ -518,7 +518,9 @@ pub fn evaluate(
         .params()
         .pose_normalization
         .uses_pooled_scale()
-        .then(|| crate::normalize::group_stats(records.iter(), options.model.params().normalization));
+        .then(|| {
+            crate::normalize::group_stats(records.iter(), options.model.params().normalization)
+        });
     let results: Vec<(FoldResult, Option<FigureData>)> = jobs
         .par_iter()
         .map(|&(phase, k, driver)| {
@@ -547,14 +549,7 @@ pub fn evaluate(
                 Some((n, s)) => (n, s.iter().collect()),
                 None => (&prepared.normalizer, by_phase[&phase].clone()),
             };
-            let r = run_fold(
-                &samples,
-                driver,
-                normalizer,
-                options,
-                keep_figure,
-                stream,
-            );
+            let r = run_fold(&samples, driver, normalizer, options, keep_figure, stream);
             progress(EvalProgress::FoldDone {
                 phase,
                 driver: driver.to_owned(),

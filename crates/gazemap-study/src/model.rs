@@ -589,7 +589,9 @@ impl GazeModel {
             if n.method.uses_pooled_scale() {
                 for phase in phases.keys() {
                     let s = n.scale.get(phase).ok_or_else(|| {
-                        bad(format!("road-anchored model without a pooled scale for {phase}"))
+                        bad(format!(
+                            "road-anchored model without a pooled scale for {phase}"
+                        ))
                     })?;
                     check_scale(*phase, s).map_err(|e| bad(e.to_string()))?;
                 }

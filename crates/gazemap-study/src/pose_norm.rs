@@ -93,8 +93,9 @@ impl PoseNormalization {
     /// and the calibration segment both z-score with a driver's own statistics (in training
     /// they are the same), the other two only match themselves.
     pub fn compatible_with(self, other: PoseNormalization) -> bool {
-        let eq1_like =
-            |m: PoseNormalization| matches!(m, PoseNormalization::Eq1 | PoseNormalization::Calibration);
+        let eq1_like = |m: PoseNormalization| {
+            matches!(m, PoseNormalization::Eq1 | PoseNormalization::Calibration)
+        };
         self == other || (eq1_like(self) && eq1_like(other))
     }
 }

@@ -459,9 +459,7 @@ impl<'m> StreamPredictor<'m> {
 
     /// [`StreamPredictor::finish`], also returning the driver states at the end of the stream
     /// (to save; empty on the Eq. 1 path without [`StreamSetup::keep_states`]).
-    pub fn finish_with_states(
-        mut self,
-    ) -> Result<(Vec<PredictedFrame>, DriverStates), StudyError> {
+    pub fn finish_with_states(mut self) -> Result<(Vec<PredictedFrame>, DriverStates), StudyError> {
         if self.stateful {
             let out = self.finish_stateful()?;
             return Ok((out, std::mem::take(&mut self.setup.states)));
@@ -755,7 +753,11 @@ impl StreamPredictor<'_> {
                 let held = self.held.remove(&Self::key(&record)).unwrap_or_default();
                 let mut out = Vec::with_capacity(held.len() + 1);
                 for h in &held {
-                    out.push(calibrating(self.one_with(h, stats.as_ref(), why.as_deref())?));
+                    out.push(calibrating(self.one_with(
+                        h,
+                        stats.as_ref(),
+                        why.as_deref(),
+                    )?));
                 }
                 out.push(self.one_with(&record, stats.as_ref(), why.as_deref())?);
                 Ok(out)
@@ -765,7 +767,8 @@ impl StreamPredictor<'_> {
 
     fn finish_stateful(&mut self) -> Result<Vec<PredictedFrame>, StudyError> {
         // A calibration segment still open ends with the stream.
-        if self.method == PoseNormalization::Calibration && self.setup.calibration_frames.is_some() {
+        if self.method == PoseNormalization::Calibration && self.setup.calibration_frames.is_some()
+        {
             for s in self.setup.states.values_mut() {
                 if s.calibration.is_none() {
                     s.calibration = s.running.stats();
@@ -778,7 +781,11 @@ impl StreamPredictor<'_> {
             for (key, frames) in held {
                 let (stats, why) = self.state_stats(&key);
                 for h in &frames {
-                    out.push(calibrating(self.one_with(h, stats.as_ref(), why.as_deref())?));
+                    out.push(calibrating(self.one_with(
+                        h,
+                        stats.as_ref(),
+                        why.as_deref(),
+                    )?));
                 }
             }
             return Ok(out);

@@ -139,7 +139,11 @@ impl RoadErrors {
     pub fn spread(&self) -> [f64; 2] {
         let n = self.n.max(2) as f64;
         let b = self.bias();
-        [0, 1].map(|k| ((self.sum_sq[k] - n * b[k] * b[k]) / (n - 1.0)).max(0.0).sqrt())
+        [0, 1].map(|k| {
+            ((self.sum_sq[k] - n * b[k] * b[k]) / (n - 1.0))
+                .max(0.0)
+                .sqrt()
+        })
     }
 }
 
@@ -208,7 +212,10 @@ pub fn train_on_protocol(
 
 /// Simulates the drives of the study's drivers `indices` (the same people as in the
 /// protocol).
-pub fn simulate_drives(config: &Config, indices: &[u32]) -> Result<Vec<DriveRecording>, StudyError> {
+pub fn simulate_drives(
+    config: &Config,
+    indices: &[u32],
+) -> Result<Vec<DriveRecording>, StudyError> {
     indices.iter().map(|&i| simulate_drive(config, i)).collect()
 }
 

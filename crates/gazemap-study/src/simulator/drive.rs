@@ -520,13 +520,11 @@ fn simulate_with(
             residual: reading.residual,
         });
     }
-    let road_camera =
-        GazeAngles::from_direction(&camera_from_vehicle.transform_vector(&road)).map_err(
-            |source| StudyError::Geometry {
-                context: format!("road direction of driver {}", driver.id),
-                source,
-            },
-        )?;
+    let road_camera = GazeAngles::from_direction(&camera_from_vehicle.transform_vector(&road))
+        .map_err(|source| StudyError::Geometry {
+            context: format!("road direction of driver {}", driver.id),
+            source,
+        })?;
     Ok(DriveRecording {
         driver: driver.id.clone(),
         frames,

@@ -12,8 +12,8 @@ use gazemap_geometry::HeadPose;
 use gazemap_study::driver_state::{states_from_json, states_to_json};
 use gazemap_study::stream::{Outcome, PredictedFrame};
 use gazemap_study::{
-    GazeModel, GazeModelParams, Normalization, NormalizationOptions, Normalizer,
-    PoseNormalization, PredictOptions, Preset, RegionKind, StreamPredictor, StreamSetup,
+    GazeModel, GazeModelParams, Normalization, NormalizationOptions, Normalizer, PoseNormalization,
+    PredictOptions, Preset, RegionKind, StreamPredictor, StreamSetup,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -33,16 +33,16 @@ const GLANCES: [[f64; 2]; 4] = [[0.0, 0.55], [-0.05, -0.45], [-0.35, 0.0], [-0.4
 /// each way.
 fn synthetic_driver(id: &str, road_share: f64, n: usize, seed: u64) -> Vec<FrameRecord> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut g = |sd: f64| -> f64 { sd * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng) };
+    let mut g = |sd: f64| -> f64 {
+        sd * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng)
+    };
     let mut poses: Vec<[f64; 6]> = Vec::with_capacity(n);
     let glance_frames = 32.0;
     let road_mean = glance_frames * road_share / (1.0 - road_share);
     let mut k = 0usize;
     while poses.len() < n {
         let road_len = (road_mean * (0.5 + (k % 5) as f64 / 4.0)).round() as usize;
-        for _ in 0..road_len {
-            poses.push(ROAD);
-        }
+        poses.extend(std::iter::repeat_n(ROAD, road_len));
         let t = GLANCES[k % GLANCES.len()];
         let at = |s: f64| {
             let mut p = ROAD;
@@ -53,9 +53,7 @@ fn synthetic_driver(id: &str, road_share: f64, n: usize, seed: u64) -> Vec<Frame
         for i in 1..=6 {
             poses.push(at(i as f64 / 7.0));
         }
-        for _ in 0..20 {
-            poses.push(at(1.0));
-        }
+        poses.extend(std::iter::repeat_n(at(1.0), 20));
         for i in (1..=6).rev() {
             poses.push(at(i as f64 / 7.0));
         }
@@ -80,7 +78,9 @@ fn synthetic_driver(id: &str, road_share: f64, n: usize, seed: u64) -> Vec<Frame
                 frame: i as u64,
                 time_s: i as f64 / 30.0,
                 target: None,
-                pose: Some(HeadPose::from_array(std::array::from_fn(|j| p[j] + noise[j]))),
+                pose: Some(HeadPose::from_array(std::array::from_fn(|j| {
+                    p[j] + noise[j]
+                }))),
                 tags_used: 5,
                 residual: None,
             }
@@ -103,9 +103,16 @@ fn road_share(frames: &[FrameRecord]) -> f64 {
 /// position (about 10 standard errors of the road frames' mean; the kernel's pull toward the
 /// transitions is below 0.1°).
 fn assert_road_pose(what: &str, got: &[f64; 6]) {
-    for (i, tol) in [1e-3, 1e-3, 1e-3, 0.3f64.to_radians(), 0.3f64.to_radians(), 0.2f64.to_radians()]
-        .iter()
-        .enumerate()
+    for (i, tol) in [
+        1e-3,
+        1e-3,
+        1e-3,
+        0.3f64.to_radians(),
+        0.3f64.to_radians(),
+        0.2f64.to_radians(),
+    ]
+    .iter()
+    .enumerate()
     {
         assert_close(&format!("{what}, parameter {i}"), got[i], ROAD[i], *tol);
     }
@@ -132,13 +139,19 @@ fn each_normalization_recovers_the_road_ahead_pose() {
             // The road pose normalizes to (about) zero.
             let x = n.normalize(d, Phase::Driving, &road).unwrap();
             for (i, v) in x.iter().enumerate() {
-                assert!(v.abs() <= 0.03 || (i < 3 && v.abs() < 1e-3), "{method:?} {d} {i}: {v}");
+                assert!(
+                    v.abs() <= 0.03 || (i < 3 && v.abs() < 1e-3),
+                    "{method:?} {d} {i}: {v}"
+                );
             }
             let want_sd = match method {
                 PoseNormalization::Offset => [1.0; 6],
                 _ => scales()[&Phase::Driving],
             };
-            assert_eq!(s.sd, want_sd, "{method:?}: the scale is not the driver's own");
+            assert_eq!(
+                s.sd, want_sd,
+                "{method:?}: the scale is not the driver's own"
+            );
         }
     }
     // Calibration segment: the first road segment (the first 100 frames are road for both
@@ -153,11 +166,22 @@ fn each_normalization_recovers_the_road_ahead_pose() {
         let (_, states) = run_with(model, Normalization::Whole, setup, frames);
         let c = states.values().next().unwrap().calibration.unwrap();
         // 16 frames of noise 1°: 4 standard errors is 1°.
-        for (i, tol) in [0.003, 0.003, 0.003, 0.017, 0.017, 0.009].iter().enumerate() {
-            assert_close(&format!("calibration location {i}"), c.mean[i], ROAD[i], *tol);
+        for (i, tol) in [0.003, 0.003, 0.003, 0.017, 0.017, 0.009]
+            .iter()
+            .enumerate()
+        {
+            assert_close(
+                &format!("calibration location {i}"),
+                c.mean[i],
+                ROAD[i],
+                *tol,
+            );
         }
         let want = gazemap_study::PoseStats::of(
-            frames[..16].iter().map(|r| r.pose.as_ref().unwrap()).collect::<Vec<_>>(),
+            frames[..16]
+                .iter()
+                .map(|r| r.pose.as_ref().unwrap())
+                .collect::<Vec<_>>(),
         )
         .unwrap();
         for i in 0..6 {
@@ -188,9 +212,13 @@ fn road_anchored_input_does_not_depend_on_the_glance_mix_and_eq1_does() {
     probe[4] += 5f64.to_radians();
     probe[3] -= 3f64.to_radians();
     let probe = HeadPose::from_array(probe);
-    let anchored =
-        Normalizer::fit_method(both.iter().copied(), options, PoseNormalization::RoadAnchored, &scales())
-            .unwrap();
+    let anchored = Normalizer::fit_method(
+        both.iter().copied(),
+        options,
+        PoseNormalization::RoadAnchored,
+        &scales(),
+    )
+    .unwrap();
     let xa = anchored.normalize("a", Phase::Driving, &probe).unwrap();
     let xb = anchored.normalize("b", Phase::Driving, &probe).unwrap();
     for i in 0..6 {
@@ -203,7 +231,10 @@ fn road_anchored_input_does_not_depend_on_the_glance_mix_and_eq1_does() {
     let ea = eq1.normalize("a", Phase::Driving, &probe).unwrap();
     let eb = eq1.normalize("b", Phase::Driving, &probe).unwrap();
     let gap = (0..6).map(|i| (ea[i] - eb[i]).abs()).fold(0.0, f64::max);
-    assert!(gap > 0.5, "Eq. 1 inputs of the same pose differ by only {gap}");
+    assert!(
+        gap > 0.5,
+        "Eq. 1 inputs of the same pose differ by only {gap}"
+    );
 }
 
 /// A small model of the small study's driving phase under a normalization (fitted once).
@@ -235,7 +266,10 @@ fn run_with(
     normalization: Normalization,
     setup: StreamSetup,
     frames: &[FrameRecord],
-) -> (Vec<PredictedFrame>, gazemap_study::driver_state::DriverStates) {
+) -> (
+    Vec<PredictedFrame>,
+    gazemap_study::driver_state::DriverStates,
+) {
     let options = PredictOptions {
         region: RegionKind::Ellipse,
         level: 0.95,
@@ -284,7 +318,12 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
             warmup_s: 10.0,
             ..StreamSetup::default()
         };
-        let running = run_with(model, Normalization::Running { warmup: 150 }, setup(), &frames);
+        let running = run_with(
+            model,
+            Normalization::Running { warmup: 150 },
+            setup(),
+            &frames,
+        );
         let whole = run_with(model, Normalization::Whole, setup(), &frames);
         assert_eq!(running.0.len(), frames.len());
         assert_eq!(running.1, whole.1, "the same state at the end");
@@ -296,7 +335,12 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
             if r.pose.is_some() {
                 last_posed = r.time_s;
             }
-            assert_eq!(f.calibrating, last_posed - t0 < 10.0 - 1e-9, "at {} s", r.time_s);
+            assert_eq!(
+                f.calibrating,
+                last_posed - t0 < 10.0 - 1e-9,
+                "at {} s",
+                r.time_s
+            );
         }
         assert!(whole.0.iter().all(|f| !f.calibrating));
         let (xr, dr) = predicted(&running.0[last]);
@@ -307,7 +351,10 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
         }
         // An early frame was normalized with the road pose of the frames so far, not the end's.
         let first = first_posed(&frames);
-        assert_ne!(predicted(&running.0[first + 5]).0, predicted(&whole.0[first + 5]).0);
+        assert_ne!(
+            predicted(&running.0[first + 5]).0,
+            predicted(&whole.0[first + 5]).0
+        );
     }
 }
 
@@ -389,7 +436,11 @@ fn crc32(bytes: &[u8]) -> u32 {
     for &b in bytes {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 == 1 { (c >> 1) ^ 0xedb8_8320 } else { c >> 1 };
+            c = if c & 1 == 1 {
+                (c >> 1) ^ 0xedb8_8320
+            } else {
+                c >> 1
+            };
         }
     }
     !c
