@@ -476,7 +476,21 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
     let _ = std::fs::remove_file(&state);
     let input: String = frames.lines().take(401).collect::<Vec<_>>().join("\n") + "\n";
     let state_arg = ["--driver-state", state.to_str().unwrap(), "--warmup-s", "5"];
-    let first = predict_stdin(model, &input, &state_arg);
+    // From a file: a usage error ends a run before standard input is read.
+    let input_file = dir.path().join("first400.csv");
+    std::fs::write(&input_file, &input).unwrap();
+    let predict_file = |model: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "predict",
+            "--model",
+            model.to_str().unwrap(),
+            "--frames",
+            input_file.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        gazemap(&args)
+    };
+    let first = predict_file(model, &state_arg);
     assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
     let lines = json_lines(&first);
     assert_eq!(lines.len(), 400, "every frame at once, none held back");
@@ -487,12 +501,12 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
     assert_eq!(saved["schema"], "gazemap.driver_state/1");
     assert_eq!(saved["drivers"][0]["method"], "road_anchored");
     // The known driver is calibrated from the first frame of the next run.
-    let again = predict_stdin(model, &input, &state_arg);
+    let again = predict_file(model, &state_arg);
     assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
     assert!(json_lines(&again).iter().all(|r| r["calibrating"] == false));
     // A normalization the model was not trained with is a usage error; so is a calibration
     // file for another normalization.
-    let o = predict_stdin(small_model(), &input, &["--pose-normalization", "offset"]);
+    let o = predict_file(small_model(), &["--pose-normalization", "offset"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("trained with the eq1"),
@@ -500,12 +514,11 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
         stderr(&o)
     );
     let cal = dir.path().join("frames.csv");
-    let o = predict_stdin(model, &input, &["--calibration", cal.to_str().unwrap()]);
+    let o = predict_file(model, &["--calibration", cal.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     // Eq. 1's model takes a calibration recording: every frame predicted, none calibrating.
-    let o = predict_stdin(
+    let o = predict_file(
         small_model(),
-        &input,
         &[
             "--pose-normalization",
             "calibration",
