@@ -16,6 +16,7 @@ use gazemap_formats::{
     FormatError, FrameRecord, FramesReader, MarkerSet, Phase, read_frames, write_frames,
     write_text_atomic,
 };
+use gazemap_study::conformal::{CalibrationOptions, ZoneRule};
 use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
 use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame};
@@ -35,6 +36,18 @@ pub enum PresetArg {
     Paper,
     /// All frames, sparse GP (VFE by default): the evaluated default.
     Full,
+    /// `full`'s GPs, then conformal calibration per predicted zone with correlated angles
+    /// (rotated ellipses), by leave-one-driver-out over the training drivers; the calibration
+    /// travels in the model file.
+    Calibrated,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ZonesArg {
+    /// The Table I group of the marker nearest to the predicted gaze.
+    PredictedGroup,
+    /// One zone for every frame.
+    Pooled,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -78,6 +91,7 @@ impl From<PresetArg> for Preset {
         match p {
             PresetArg::Paper => Preset::Paper,
             PresetArg::Full => Preset::Full,
+            PresetArg::Calibrated => Preset::Calibrated,
         }
     }
 }
@@ -167,6 +181,24 @@ pub struct ModelArgs {
     /// Seed of subsets and k-means++.
     #[arg(long, value_name = "N", default_value_t = GazeModelParams::new(Preset::Full).seed)]
     pub model_seed: u64,
+    /// --preset calibrated: the zones calibrated separately (Mondrian groups).
+    #[arg(long, value_enum, default_value = "predicted-group")]
+    pub calibration_zones: ZonesArg,
+    /// --preset calibrated: no per-zone correlation of θ and φ (axis-aligned ellipses).
+    #[arg(long)]
+    pub no_correlation: bool,
+    /// --preset calibrated: no conformal quantiles (the χ² radii of the per-zone shape).
+    #[arg(long)]
+    pub no_conformal: bool,
+    /// --preset calibrated: leave-one-driver-out (0) or K folds of training drivers.
+    #[arg(long, value_name = "K", default_value_t = CalibrationOptions::default().driver_folds)]
+    pub calibration_folds: usize,
+    /// --preset calibrated: frames of each inner fit (an even thinning).
+    #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().inner_frames)]
+    pub calibration_frames: usize,
+    /// --preset calibrated: held-out scores per training driver (a seeded sample).
+    #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().scores_per_driver)]
+    pub calibration_scores: usize,
 }
 
 impl ModelArgs {
@@ -183,6 +215,17 @@ impl ModelArgs {
             .search_frames(self.search_frames)
             .subset_size(self.subset)
             .seed(self.model_seed)
+            .calibration(CalibrationOptions {
+                zones: match self.calibration_zones {
+                    ZonesArg::PredictedGroup => ZoneRule::PredictedGroup,
+                    ZonesArg::Pooled => ZoneRule::Pooled,
+                },
+                correlation: !self.no_correlation,
+                conformal: !self.no_conformal,
+                inner_frames: self.calibration_frames,
+                scores_per_driver: self.calibration_scores,
+                driver_folds: self.calibration_folds,
+            })
             .check()
             .map_err(|e| UsageError(e.to_string()).into())
     }

@@ -64,7 +64,7 @@ pub use labels::{
     LABEL_COLUMNS, Label, LabelsFile, MeasuredPose, labelled_frames, read_labels, read_labels_from,
     write_labels,
 };
-pub use markers::{MARKERS_SCHEMA, Marker, MarkerGroup, MarkerSet};
+pub use markers::{MARKERS_SCHEMA, Marker, MarkerGroup, MarkerSet, TableGroup};
 pub use table::{NumericTable, numeric_columns_from_reader, read_numeric_columns};
 pub use tag_map::{TAG_MAP_SCHEMA, TagMap, TagMapMarker};
 pub use zones::{ZONES_SCHEMA, ZoneRole, ZoneSpec, ZonesFile};

@@ -34,6 +34,31 @@ pub enum MarkerGroup {
     Other,
 }
 
+/// The group of a marker in the paper's Table I, declared in the markers file (`table_group`).
+/// Without the key, the evaluation applies its default rule (the paper's ids for a
+/// paper-numbered car, otherwise a rule from [`MarkerGroup`]; see `docs/model.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TableGroup {
+    /// Windshield near the frontal gaze (the paper's 1, 2, 5, 6, 10, 11).
+    LeftWindshield,
+    /// Windshield to the driver's right (the paper's 3, 4, 7, 8, 9, 12, 13).
+    RightWindshield,
+    /// Mirrors, side windows, instruments, console (the paper's 14–21).
+    OutsideWindshield,
+}
+
+impl TableGroup {
+    /// The name used in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TableGroup::LeftWindshield => "left_windshield",
+            TableGroup::RightWindshield => "right_windshield",
+            TableGroup::OutsideWindshield => "outside_windshield",
+        }
+    }
+}
+
 /// One gaze target.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Marker {
@@ -47,6 +72,8 @@ pub struct Marker {
     pub position_m: Point3<f64>,
     /// Isotropic 1-σ uncertainty of the position from calibration, metres, if known.
     pub sigma_m: Option<f64>,
+    /// Its group in Table I, if the file declares one (`table_group`).
+    pub table_group: Option<TableGroup>,
 }
 
 /// All markers of a car, by id.
@@ -73,6 +100,8 @@ struct MarkerJson {
     position_m: [f64; 3],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     sigma_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    table_group: Option<TableGroup>,
 }
 
 #[derive(Serialize)]
@@ -184,6 +213,7 @@ impl MarkerSet {
                 group: m.group,
                 position_m: Point3::from(m.position_m),
                 sigma_m: m.sigma_m,
+                table_group: m.table_group,
             };
             markers.insert(marker.id, (marker, i));
         }
@@ -205,6 +235,7 @@ impl MarkerSet {
                     group: m.group,
                     position_m: m.position_m.coords.into(),
                     sigma_m: m.sigma_m,
+                    table_group: m.table_group,
                 })
                 .collect(),
         };

@@ -30,14 +30,14 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use gazemap_formats::{FrameRecord, MarkerSet, Phase};
+use gazemap_formats::{FrameRecord, MarkerSet, Phase, TableGroup};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::StudyError;
-use crate::model::{Angle, PhaseModel, TargetFrame, ValidGazeModelParams};
+use crate::model::{Angle, PhaseModel, Preset, TargetFrame, ValidGazeModelParams};
 use crate::normalize::{Normalizer, Sample};
 use crate::region::{ConfidenceRegion, RegionKind, TABLE_LEVELS, normalized_distance};
 
@@ -84,7 +84,18 @@ impl Group {
         }
     }
 
-    /// Whether a marker id belongs to the group (ids outside 1–21 are only in `All`).
+    /// The group of a file's [`TableGroup`].
+    pub fn from_table_group(g: TableGroup) -> Self {
+        match g {
+            TableGroup::LeftWindshield => Group::LeftWindshield,
+            TableGroup::RightWindshield => Group::RightWindshield,
+            TableGroup::OutsideWindshield => Group::OutsideWindshield,
+        }
+    }
+
+    /// Whether a marker id of the **paper's numbering** belongs to the group (ids outside 1–21
+    /// are only in `All`). The evaluation resolves groups from the markers file instead
+    /// ([`TableGroups`]); this is its default for a paper-numbered car.
     pub fn contains(self, marker: u32) -> bool {
         match self {
             Group::All => true,
@@ -94,6 +105,98 @@ impl Group {
         }
     }
 }
+
+/// How the groups of a markers file were resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GroupSource {
+    /// Every marker declares its `table_group`.
+    File,
+    /// No marker declares one and the car is numbered as the paper's (ids 1–21 with the
+    /// paper's kinds: 1–13 windshield, 14–16 mirrors, 17–18 side windows, 19 speedometer,
+    /// 20 radio, 21 gear): the paper's ids.
+    PaperIds,
+    /// Some or none declare one and the car is not the paper's: declared groups where given;
+    /// otherwise mirrors, side windows, speedometer, radio and gear are outside the
+    /// windshield, and windshield or other markers without a key are in no group but `All`.
+    Rule,
+}
+
+/// Each marker's group in Table I, resolved once from the markers file: a marker's own
+/// `table_group` key when it has one; otherwise the paper's ids for a paper-numbered car
+/// ([`GroupSource::PaperIds`]) or the rule of [`GroupSource::Rule`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TableGroups {
+    /// Marker id → its group (`None`: only in `All`).
+    pub of: BTreeMap<u32, Option<Group>>,
+    /// How the groups were resolved.
+    pub source: GroupSource,
+}
+
+impl TableGroups {
+    /// Resolves the groups of a car's markers.
+    pub fn from_markers(markers: &MarkerSet) -> Self {
+        use gazemap_formats::MarkerGroup as K;
+        let declared = markers.iter().filter(|m| m.table_group.is_some()).count();
+        let paper_kind = |id: u32| match id {
+            1..=13 => Some(K::Windshield),
+            14..=16 => Some(K::Mirror),
+            17 | 18 => Some(K::SideWindow),
+            19 => Some(K::Speedometer),
+            20 => Some(K::Radio),
+            21 => Some(K::Gear),
+            _ => None,
+        };
+        let paper_numbered = markers.len() == 21
+            && markers
+                .iter()
+                .all(|m| paper_kind(m.id) == Some(m.group));
+        let source = if declared == markers.len() {
+            GroupSource::File
+        } else if paper_numbered {
+            GroupSource::PaperIds
+        } else {
+            GroupSource::Rule
+        };
+        let of = markers
+            .iter()
+            .map(|m| {
+                let g = match (m.table_group, source) {
+                    (Some(g), _) => Some(Group::from_table_group(g)),
+                    (None, GroupSource::PaperIds) => [
+                        Group::LeftWindshield,
+                        Group::RightWindshield,
+                        Group::OutsideWindshield,
+                    ]
+                    .into_iter()
+                    .find(|g| g.contains(m.id)),
+                    (None, _) => match m.group {
+                        K::Windshield | K::Other => None,
+                        _ => Some(Group::OutsideWindshield),
+                    },
+                };
+                (m.id, g)
+            })
+            .collect();
+        Self { of, source }
+    }
+
+    /// The group of a marker (`None`: only in `All`, also for an unknown id).
+    pub fn group(&self, marker: u32) -> Option<Group> {
+        self.of.get(&marker).copied().flatten()
+    }
+
+    /// Whether a marker is in a group of the table (every marker is in `All`).
+    pub fn contains(&self, group: Group, marker: u32) -> bool {
+        group == Group::All || self.group(marker) == Some(group)
+    }
+}
+
+/// The nominal levels of the reliability diagram: 5%, 10%, …, 95%.
+pub const RELIABILITY_LEVELS: [f64; 19] = [
+    0.05, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45, 0.50, 0.55, 0.60, 0.65, 0.70, 0.75, 0.80,
+    0.85, 0.90, 0.95,
+];
 
 /// Training or test frames of a fold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -295,6 +398,13 @@ pub struct FoldResult {
     pub train: SplitResult,
     /// Test split.
     pub test: SplitResult,
+    /// The drivers whose held-out scores calibrated the model (`calibrated` only; never the
+    /// test driver).
+    pub calibration_drivers: Vec<String>,
+    /// Test frames inside the ellipse of each [`RELIABILITY_LEVELS`] level, per group
+    /// (`[group][level]`; the frames per group are `test.groups[g].n`).
+    #[serde(skip)]
+    pub reliability: [[usize; 19]; 4],
     /// Mean solid angle of the test frames' 95% regions, steradians.
     pub solid_angle_95_sr: f64,
     /// The same as a share of the sphere.
@@ -333,6 +443,8 @@ pub struct FigureData {
 pub struct MarkerRow {
     /// Marker id.
     pub marker: u32,
+    /// Its group in Table I (`None`: only in all markers).
+    pub group: Option<Group>,
     /// Marker name.
     pub name: String,
     /// Test frames.
@@ -367,6 +479,9 @@ pub struct PhaseEvaluation {
     pub angular_error_deg: [f64; 2],
     /// Mean over folds of the mean 95% solid angle (test), share of the sphere.
     pub solid_angle_95_share: f64,
+    /// Reliability diagram: mean over folds of the test coverage of the ellipse at each
+    /// [`RELIABILITY_LEVELS`] level, `[group][level]` (as Table I).
+    pub reliability: [[f64; 19]; 4],
     /// Per marker, pooled over folds.
     pub markers: Vec<MarkerRow>,
     /// One fold's normalized distances.
@@ -382,6 +497,8 @@ pub struct Evaluation {
     pub region: RegionKind,
     /// The training frames that measured the train split.
     pub train_sample: TrainSample,
+    /// Each marker's group in Table I, as resolved from the markers file.
+    pub table_groups: TableGroups,
     /// Per phase.
     pub phases: Vec<PhaseEvaluation>,
 }
@@ -469,6 +586,15 @@ pub fn evaluate(
     progress: &(dyn Fn(EvalProgress) + Sync),
 ) -> Result<Evaluation, StudyError> {
     let prepared = prepare(records, markers, options)?;
+    if options.model.params().preset == Preset::Calibrated && options.region != RegionKind::Ellipse
+    {
+        return Err(StudyError::InvalidModelOption {
+            key: "region".into(),
+            value: options.region.as_str().into(),
+            reason: "the calibrated preset calibrates ellipses: use the ellipse region".into(),
+        });
+    }
+    let groups = TableGroups::from_markers(markers);
     // The fold of Fig. 5 must exist in every phase (it was clamped silently; issue 17).
     if let Some((phase, drivers)) = prepared
         .phases
@@ -510,6 +636,7 @@ pub fn evaluate(
                 &by_phase[&phase],
                 driver,
                 &prepared.normalizer,
+                (markers, &groups),
                 options,
                 keep_figure,
                 stream,
@@ -539,12 +666,14 @@ pub fn evaluate(
             folds,
             figure.expect("one fold keeps its figure"),
             markers,
+            &groups,
         ));
     }
     Ok(Evaluation {
         model: *options.model.params(),
         region: options.region,
         train_sample: options.train_sample,
+        table_groups: groups,
         phases,
     })
 }
@@ -566,15 +695,28 @@ fn run_fold(
     samples: &[&Sample],
     test_driver: &str,
     normalizer: &Normalizer,
+    (markers, groups): (&MarkerSet, &TableGroups),
     options: &EvaluationOptions,
     keep_figure: bool,
     stream: u64,
 ) -> Result<(FoldResult, Option<FigureData>), StudyError> {
     let (train, test) = split_fold(samples, test_driver);
     let phase = samples[0].phase;
-    let model: PhaseModel = options
+    let mut model: PhaseModel = options
         .model
         .fit_phase(&train, &mut |_: Angle, _: &gazemap_gp::FitEvent| {})?;
+    if options.model.params().preset == Preset::Calibrated {
+        // The calibration sees the training drivers only (`train`), never `test_driver`.
+        model.calibration = Some(crate::conformal::calibrate(
+            &options.model,
+            &model,
+            &train,
+            normalizer,
+            markers,
+            groups,
+        )?);
+    }
+    let mut reliability = [[0usize; 19]; 4];
     let measured: Vec<&Sample> = options
         .train_sample
         .indices(train.len(), options.model.params().seed, stream)
@@ -608,17 +750,51 @@ fn run_fold(
                 }
             };
             let (t, p) = (s.target.theta, s.target.phi);
-            let regions: Vec<ConfidenceRegion> = TABLE_LEVELS
-                .iter()
-                .map(|&l| d.region(options.region, l))
-                .collect::<Result<_, _>>()?;
-            let inside = [0, 1, 2].map(|k| regions[k].contains(t, p));
-            for (g, counts) in Group::ALL.iter().zip(result.groups.iter_mut()) {
-                if g.contains(s.marker) {
+            // The score of the truth, its thresholds at the table's and the diagram's levels,
+            // the 95% region and the density: calibrated, or the model's own χ² ellipses.
+            let (inside, reliable, r95, nll) = match &model.calibration {
+                Some(c) => {
+                    let g = c.apply(normalizer.stats(&s.driver, phase)?, &s.input, *d);
+                    let score = g.score(t, p);
+                    let mut inside = [false; 3];
+                    for (i, &l) in TABLE_LEVELS.iter().enumerate() {
+                        inside[i] = score <= g.threshold(l)?;
+                    }
+                    let mut reliable = [false; 19];
+                    for (i, &l) in RELIABILITY_LEVELS.iter().enumerate() {
+                        reliable[i] = score <= g.threshold(l)?;
+                    }
+                    (inside, reliable, g.region(0.95)?, g.neg_log_density(t, p))
+                }
+                None => {
+                    let regions: Vec<ConfidenceRegion> = TABLE_LEVELS
+                        .iter()
+                        .map(|&l| d.region(options.region, l))
+                        .collect::<Result<_, _>>()?;
+                    let m2 = d.mahalanobis2(t, p);
+                    let mut reliable = [false; 19];
+                    for (i, &l) in RELIABILITY_LEVELS.iter().enumerate() {
+                        reliable[i] = m2 <= crate::region::chi2_2dof_radius(l)?.powi(2);
+                    }
+                    (
+                        [0, 1, 2].map(|k| regions[k].contains(t, p)),
+                        reliable,
+                        regions[2],
+                        d.neg_log_density(t, p),
+                    )
+                }
+            };
+            for (gi, (g, counts)) in Group::ALL.iter().zip(result.groups.iter_mut()).enumerate() {
+                if groups.contains(*g, s.marker) {
                     counts.add(inside);
+                    if split == Split::Test {
+                        for (c, r) in reliability[gi].iter_mut().zip(reliable) {
+                            *c += usize::from(r);
+                        }
+                    }
                 }
             }
-            nlpd += d.neg_log_density(t, p);
+            nlpd += nll;
             let mean = gazemap_geometry::GazeAngles::new(d.theta, d.phi);
             let e = frame
                 .to_camera(&mean)
@@ -631,7 +807,6 @@ fn run_fold(
                 Split::Test => {
                     m.test.add(inside);
                     m.test_error_sum_deg += e;
-                    let r95 = &regions[2];
                     solid.0 += if frame.preserves_area() {
                         r95.solid_angle()
                     } else {
@@ -662,7 +837,10 @@ fn run_fold(
         .iter()
         .zip(train_sample_se.iter_mut().zip(&train_split.groups))
     {
-        let total = train.iter().filter(|s| g.contains(s.marker)).count();
+        let total = train
+            .iter()
+            .filter(|s| groups.contains(*g, s.marker))
+            .count();
         if let Some(c) = counts.coverage() {
             *se = c.map(|c| sample_standard_error(c, counts.n, total));
         }
@@ -676,6 +854,12 @@ fn run_fold(
             n_train_evaluated: measured.len(),
             train_sample_se,
             n_test: test.len(),
+            calibration_drivers: model
+                .calibration
+                .as_ref()
+                .map(|c| c.drivers.clone())
+                .unwrap_or_default(),
+            reliability,
             theta: gp_summary(&model.theta, &model.search[0]),
             phi: gp_summary(&model.phi, &model.search[1]),
             train: train_split,
@@ -701,6 +885,7 @@ fn aggregate(
     folds: Vec<FoldResult>,
     figure: FigureData,
     markers: &MarkerSet,
+    groups: &TableGroups,
 ) -> PhaseEvaluation {
     let mut table = [[[f64::NAN; 3]; 2]; 4];
     for (g, row) in table.iter_mut().enumerate() {
@@ -743,6 +928,15 @@ fn aggregate(
     let nlpd = split_mean(|s| s.nlpd);
     let angular_error_deg = split_mean(|s| s.angular_error_deg);
     let solid_angle_95_share = mean_of(folds.iter().map(|f| Some(f.solid_angle_95_share)));
+    let mut reliability = [[f64::NAN; 19]; 4];
+    for (g, row) in reliability.iter_mut().enumerate() {
+        for (l, v) in row.iter_mut().enumerate() {
+            *v = mean_of(folds.iter().map(|f| {
+                let n = f.test.groups[g].n;
+                (n > 0).then(|| f.reliability[g][l] as f64 / n as f64)
+            }));
+        }
+    }
     let mut pooled: BTreeMap<u32, MarkerCounts> = BTreeMap::new();
     for f in &folds {
         for (id, c) in &f.per_marker {
@@ -760,6 +954,7 @@ fn aggregate(
         .into_iter()
         .map(|(id, c)| MarkerRow {
             marker: id,
+            group: groups.group(id),
             name: markers.get(id).map(|m| m.name.clone()).unwrap_or_default(),
             n_test: c.test.n,
             test_coverage: c.test.coverage().unwrap_or([f64::NAN; 3]),
@@ -776,6 +971,7 @@ fn aggregate(
         nlpd,
         angular_error_deg,
         solid_angle_95_share,
+        reliability,
         markers,
         figure,
     }

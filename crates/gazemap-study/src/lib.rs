@@ -18,6 +18,9 @@
 //!   `check()` → `fit` → [`GazeModel`] (a θ/φ GP pair per phase), predicting a
 //!   [`GazeDistribution`] per frame; [`region`]: its confidence regions (the joint χ² ellipse,
 //!   per-axis intervals) and their solid angle.
+//! - [`conformal`]: the `calibrated` preset's calibration — per predicted zone, the 2×2 shape of
+//!   the standardized residuals (correlated angles, rotated ellipses) and conformal quantiles of
+//!   the squared Mahalanobis scores, by leave-one-driver-out over the training drivers.
 //! - [`evaluate()`]: leave-one-driver-out evaluation (Table I, extra metrics, Fig. 5 data);
 //!   [`report`] and [`figure`] turn it into text and PNG bytes.
 //! - [`stream`]: prediction of a head-pose stream ([`StreamPredictor`], `gazemap predict`),
@@ -66,6 +69,7 @@
 //! # Ok::<(), gazemap_study::StudyError>(())
 //! ```
 
+pub mod conformal;
 mod error;
 pub mod evaluate;
 pub mod figure;

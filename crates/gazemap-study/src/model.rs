@@ -47,6 +47,10 @@ pub enum Preset {
     Paper,
     /// All frames, sparse GP.
     Full,
+    /// `Full`'s GPs, then a conformal calibration (`crate::conformal`): per predicted zone, the
+    /// standardized residuals' 2×2 covariance (rotated ellipses) and the conformal quantiles of
+    /// the squared Mahalanobis scores, from leave-one-driver-out over the training drivers.
+    Calibrated,
 }
 
 impl Preset {
@@ -55,6 +59,7 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Full => "full",
+            Preset::Calibrated => "calibrated",
         }
     }
 }
@@ -87,6 +92,9 @@ pub struct GazeModelParams {
     pub inducing: usize,
     /// `Full`: frames of the hyperparameter search.
     pub search_frames: usize,
+    /// `Calibrated`: the conformal calibration (absent in older files: the defaults).
+    #[serde(default)]
+    pub calibration: crate::conformal::CalibrationOptions,
 }
 
 impl Default for GazeModelParams {
@@ -106,7 +114,13 @@ impl GazeModelParams {
             sparse: SparseMethod::Vfe,
             inducing: 128,
             search_frames: 6000,
+            calibration: crate::conformal::CalibrationOptions::default(),
         }
+    }
+    /// Options of the conformal calibration of `Calibrated`.
+    pub fn calibration(mut self, c: crate::conformal::CalibrationOptions) -> Self {
+        self.calibration = c;
+        self
     }
     /// Normalization options.
     pub fn normalization(mut self, n: NormalizationOptions) -> Self {
@@ -159,6 +173,7 @@ impl GazeModelParams {
                 "must be at least 100",
             ));
         }
+        self.calibration.check()?;
         Ok(ValidGazeModelParams(self))
     }
 }
@@ -199,6 +214,8 @@ pub struct PhaseModel {
     pub drivers: Vec<String>,
     /// Number of training frames.
     pub frames: usize,
+    /// The conformal calibration (`Calibrated` only), computed from the training drivers.
+    pub calibration: Option<crate::conformal::Calibration>,
 }
 
 impl ValidGazeModelParams {
@@ -220,7 +237,7 @@ impl ValidGazeModelParams {
                 .method(Method::SubsetOfData)
                 .subset_size(p.subset_size)
                 .active_set(ActiveSet::Random),
-            Preset::Full => base
+            Preset::Full | Preset::Calibrated => base
                 .method(match p.sparse {
                     SparseMethod::Vfe => Method::Vfe,
                     SparseMethod::Fitc => Method::Fitc,
@@ -313,7 +330,50 @@ impl ValidGazeModelParams {
             search: [theta_search, phi_search],
             drivers,
             frames: samples.len(),
+            calibration: None,
         })
+    }
+
+    /// The θ and φ GPs of `samples` at the hyperparameters of `like` (no search): the inner
+    /// fits of the conformal calibration. Every frame when there are at most `max_frames`,
+    /// else an even thinning to `max_frames`.
+    pub(crate) fn refit_fixed(
+        &self,
+        like: &PhaseModel,
+        samples: &[&Sample],
+        max_frames: usize,
+    ) -> Result<(GpModel, GpModel), StudyError> {
+        let stride = samples.len().div_ceil(max_frames.max(1)).max(1);
+        let kept: Vec<&Sample> = samples.iter().step_by(stride).copied().collect();
+        let x: Vec<f64> = kept.iter().flat_map(|s| s.input).collect();
+        let err = |source| StudyError::Gp {
+            context: format!(
+                "refitting a GP of the calibration on {} frames",
+                kept.len()
+            ),
+            source,
+        };
+        let fit = |gp: &GpModel, y: Vec<f64>, seed: u64| -> Result<GpModel, StudyError> {
+            let data = gazemap_gp::TrainingData::from_rows(x.clone(), 6, y).map_err(err)?;
+            self.gp_params(kept.len(), seed)
+                .fixed(gp.hyperparameters().clone())
+                .check()
+                .map_err(err)?
+                .fit_observed(&data, &mut |_: &gazemap_gp::FitEvent| {})
+                .map_err(err)
+        };
+        let seed = self.0.seed;
+        let theta = fit(
+            &like.theta,
+            kept.iter().map(|s| s.target.theta).collect(),
+            seed,
+        )?;
+        let phi = fit(
+            &like.phi,
+            kept.iter().map(|s| s.target.phi).collect(),
+            seed.wrapping_add(1),
+        )?;
+        Ok((theta, phi))
     }
 
     /// Fits a model for every phase of `records`: the normalization of each driver and phase
@@ -332,7 +392,18 @@ impl ValidGazeModelParams {
             if of_phase.is_empty() {
                 continue;
             }
-            let m = self.fit_phase(&of_phase, &mut |a, e| observer(phase, a, e))?;
+            let mut m = self.fit_phase(&of_phase, &mut |a, e| observer(phase, a, e))?;
+            if self.0.preset == Preset::Calibrated {
+                let groups = crate::evaluate::TableGroups::from_markers(markers);
+                m.calibration = Some(crate::conformal::calibrate(
+                    self,
+                    &m,
+                    &of_phase,
+                    &normalizer,
+                    markers,
+                    &groups,
+                )?);
+            }
             phases.insert(phase, m);
         }
         if phases.is_empty() {
@@ -378,6 +449,8 @@ struct PhaseHeader {
     search: [FitReport; 2],
     theta_bytes: usize,
     phi_bytes: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    calibration: Option<crate::conformal::Calibration>,
 }
 
 impl GazeModel {
@@ -418,6 +491,7 @@ impl GazeModel {
                     search: m.search.clone(),
                     theta_bytes: t.len(),
                     phi_bytes: p.len(),
+                    calibration: m.calibration.clone(),
                 };
                 bodies.extend(t);
                 bodies.extend(p);
@@ -504,6 +578,7 @@ impl GazeModel {
                     search: h.search,
                     drivers: h.drivers,
                     frames: h.frames,
+                    calibration: h.calibration,
                 },
             );
         }

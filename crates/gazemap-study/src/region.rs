@@ -20,6 +20,14 @@
 //! live in a space that is not the driver-camera frame (the paper's Eq. 1 marker mapping), the
 //! physical solid angle is the same integral with the area factor of the map to the camera
 //! frame ([`ConfidenceRegion::solid_angle_with`]).
+//!
+//! **Correlated angles.** A bivariate Gaussian with covariance `Σ` (θ and φ correlated, e.g.
+//! the calibrated model of [`crate::conformal`]) has rotated ellipses `ΔᵀΣ⁻¹Δ ≤ q`. They are
+//! written as sheared ellipses ([`ConfidenceRegion::from_covariance`]): for each φ the θ-chord
+//! is centred at `μθ + k (φ − μφ)`, `k = Σθφ/Σφφ`, with half-width `a √(1 − ((φ − μφ)/b)²)`,
+//! `a = √(q (Σθθ − Σθφ²/Σφφ))`, `b = √(q Σφφ)`. The shear moves chords without changing
+//! their length, so the same quadrature integrates them (with the area factor evaluated on the
+//! moved chord).
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::sync::OnceLock;
@@ -128,6 +136,7 @@ impl GazeDistribution {
             phi: self.phi,
             half_theta: k * self.sd_theta,
             half_phi: k * self.sd_phi,
+            shear: 0.0,
         })
     }
 }
@@ -148,6 +157,10 @@ pub struct ConfidenceRegion {
     pub half_theta: f64,
     /// Semi-axis (ellipse) or half-width (rectangle) along φ.
     pub half_phi: f64,
+    /// Shear of a rotated ellipse: the centre of the θ-chord moves by `shear · (φ − μφ)`
+    /// (0 for the axis-aligned regions of independent angles; always 0 for rectangles).
+    /// `half_theta` is then the half-chord through the centre, not a principal semi-axis.
+    pub shear: f64,
 }
 
 /// Gauss–Legendre nodes and weights on [−1, 1] (Newton on Pₙ; accurate to round-off).
@@ -205,9 +218,31 @@ const OUTER_NODES: usize = 32;
 const INNER_NODES: usize = 12;
 
 impl ConfidenceRegion {
+    /// The ellipse `ΔᵀΣ⁻¹Δ ≤ q` of a bivariate Gaussian centred at (θ, φ) with covariance
+    /// `Σ = [[s_tt, s_tp], [s_tp, s_pp]]` (radians², positive definite), as a sheared ellipse.
+    /// `level` is recorded (it is whatever level `q` stands for).
+    pub fn from_covariance(
+        level: f64,
+        theta: f64,
+        phi: f64,
+        [s_tt, s_tp, s_pp]: [f64; 3],
+        q: f64,
+    ) -> Self {
+        let conditional = (s_tt - s_tp * s_tp / s_pp).max(0.0);
+        Self {
+            kind: RegionKind::Ellipse,
+            level,
+            theta,
+            phi,
+            half_theta: (q * conditional).sqrt(),
+            half_phi: (q * s_pp).sqrt(),
+            shear: s_tp / s_pp,
+        }
+    }
+
     /// Whether a direction lies in the region.
     pub fn contains(&self, theta: f64, phi: f64) -> bool {
-        let u = wrap_angle(theta - self.theta) / self.half_theta;
+        let u = wrap_angle(theta - self.theta - self.shear * (phi - self.phi)) / self.half_theta;
         let v = (phi - self.phi) / self.half_phi;
         match self.kind {
             RegionKind::Ellipse => u * u + v * v <= 1.0,
@@ -277,7 +312,10 @@ impl ConfidenceRegion {
                     .0
                     .iter()
                     .zip(&r.inner.1)
-                    .map(|(&xt, &wt)| wt * f(self.theta + half * xt, phi))
+                    .map(|(&xt, &wt)| {
+                        let centre = self.theta + self.shear * (phi - self.phi);
+                        wt * f(centre + half * xt, phi)
+                    })
                     .sum::<f64>()
                     * half
             };
@@ -356,6 +394,7 @@ mod tests {
                 phi: c,
                 half_theta: a,
                 half_phi: b,
+                shear: 0.0,
             };
             let expected = 2.0 * PI * a * bessel_j1(b) * c.cos();
             close(
@@ -380,6 +419,7 @@ mod tests {
             phi: 0.2,
             half_theta: 1e-3,
             half_phi: 2e-3,
+            shear: 0.0,
         };
         let flat = PI * 2e-6 * 0.2f64.cos();
         close("small Ω", small.solid_angle(), flat, 1e-5 * flat);
@@ -394,6 +434,7 @@ mod tests {
             phi: 0.1,
             half_theta: 0.2,
             half_phi: 0.3,
+            shear: 0.0,
         };
         let exact = 0.4 * ((0.4f64).sin() - (-0.2f64).sin());
         close("rectangle Ω", rect.solid_angle(), exact, 1e-15);
@@ -411,6 +452,7 @@ mod tests {
             phi: 0.0,
             half_theta: 1e3,
             half_phi: 1e3,
+            shear: 0.0,
         };
         close("whole sphere", huge.solid_angle(), 4.0 * PI, 1e-4);
         assert!(huge.solid_angle() <= 4.0 * PI + 1e-12);

@@ -22,6 +22,9 @@
 //! [`Outcome::NoStatistics`] with the reason. The predicted mean, standard deviations and
 //! region live in the model's angle space (named by [`StreamPredictor::space`]); the solid
 //! angle and `gaze_camera` are physical (driver-camera frame), as in the evaluation.
+//! With a calibrated model (preset `calibrated`) and the ellipse region, the region is the
+//! calibration's rotated ellipse of the frame's predicted zone ([`crate::conformal`]); the
+//! per-axis region stays the model's own rectangle.
 //! This module does no I/O: the binary reads the records and writes
 //! [`PredictedFrame::to_json`] lines.
 
@@ -162,6 +165,10 @@ pub struct FramePrediction {
     /// The map of the model's angle space to the driver-camera frame for this driver and phase
     /// (what the zone probabilities of `gazemap attend` integrate through).
     pub target_frame: TargetFrame,
+    /// With a calibrated model and the ellipse region: the predicted zone, the calibrated
+    /// covariance `[Σθθ, Σθφ, Σφφ]` (radians²) and the score threshold q of the level: the
+    /// region is `ΔᵀΣ⁻¹Δ ≤ q` (a rotated ellipse).
+    pub calibrated: Option<(crate::conformal::Zone, [f64; 3], f64)>,
 }
 
 /// What a frame gave.
@@ -222,14 +229,21 @@ impl PredictedFrame {
                 o.insert("phi_deg".into(), deg(d.phi).into());
                 o.insert("sigma_theta_deg".into(), deg(d.sd_theta).into());
                 o.insert("sigma_phi_deg".into(), deg(d.sd_phi).into());
-                o.insert(
-                    "region".into(),
-                    json!({
-                        "kind": r.kind.as_str(),
-                        "level": r.level,
-                        "semi_axes_deg": [deg(r.half_theta), deg(r.half_phi)],
-                    }),
-                );
+                let mut region = json!({
+                    "kind": r.kind.as_str(),
+                    "level": r.level,
+                    "semi_axes_deg": [deg(r.half_theta), deg(r.half_phi)],
+                });
+                if let Some((zone, cov, q)) = &p.calibrated {
+                    let d2 = deg(1.0).powi(2);
+                    region["shear"] = r.shear.into();
+                    region["calibrated"] = json!({
+                        "zone": zone,
+                        "covariance_deg2": [cov[0] * d2, cov[1] * d2, cov[2] * d2],
+                        "threshold": q,
+                    });
+                }
+                o.insert("region".into(), region);
                 o.insert("solid_angle_sr".into(), p.solid_angle_sr.into());
                 o.insert(
                     "sphere_share".into(),
@@ -369,7 +383,7 @@ impl<'m> StreamPredictor<'m> {
                 let outcome = match (&r.pose, group, p) {
                     (None, _, _) => Outcome::Missing,
                     (Some(pose), Some(Ok(s)), Some((input, d))) => {
-                        self.outcome(input, d, s, *pose)?
+                        self.outcome(r.phase, input, d, s, *pose)?
                     }
                     (Some(_), Some(Err(e)), _) => Outcome::NoStatistics {
                         reason: format!("no normalization statistics: {e}"),
@@ -413,12 +427,24 @@ impl<'m> StreamPredictor<'m> {
     /// Region, solid angle and camera direction of a predicted distribution.
     fn outcome(
         &self,
+        phase: Phase,
         input: [f64; 6],
         d: GazeDistribution,
         stats: &PoseStats,
         pose: HeadPose,
     ) -> Result<Outcome, StudyError> {
-        let region = d.region(self.options.region, self.options.level)?;
+        let calibration = self.phase_model(phase)?.calibration.as_ref();
+        let (region, calibrated) = match calibration {
+            Some(c) if self.options.region == RegionKind::Ellipse => {
+                let g = c.apply(stats, &input, d);
+                let q = g.threshold(self.options.level)?;
+                (
+                    g.region(self.options.level)?,
+                    Some((g.zone, g.covariance(), q)),
+                )
+            }
+            _ => (d.region(self.options.region, self.options.level)?, None),
+        };
         let frame = TargetFrame::new(self.model.params().normalization.markers, stats);
         let solid_angle_sr = if frame.preserves_area() {
             region.solid_angle()
@@ -434,6 +460,7 @@ impl<'m> StreamPredictor<'m> {
             gaze_camera,
             pose,
             target_frame: frame,
+            calibrated,
         })))
     }
 
@@ -451,7 +478,7 @@ impl<'m> StreamPredictor<'m> {
             (Some(pose), Some(stats)) => {
                 let input = stats.normalize(pose);
                 let d = self.phase_model(r.phase)?.predict_one(&input)?;
-                self.outcome(input, d, stats, *pose)?
+                self.outcome(r.phase, input, d, stats, *pose)?
             }
         };
         Ok(self.frame(r, outcome))

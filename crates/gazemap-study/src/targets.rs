@@ -121,6 +121,7 @@ mod tests {
             group: MarkerGroup::Windshield,
             position_m: Point3::new(-0.5, 0.2, 0.0),
             sigma_m: None,
+            table_group: None,
         }])
         .unwrap();
         let pose = HeadPose::new(Vector3::new(0.0, 0.0, 0.8), EulerAngles::default());

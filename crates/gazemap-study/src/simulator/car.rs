@@ -52,6 +52,7 @@ impl Car {
                     if r == 0.0 { 0.0 } else { r }
                 }),
                 sigma_m: Some(config.marker_sigma_m),
+                table_group: None,
             }
         });
         let markers = MarkerSet::new(markers).map_err(|id| StudyError::InvalidConfig {

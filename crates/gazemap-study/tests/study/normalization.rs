@@ -105,6 +105,7 @@ fn marker_set(position: Point3<f64>) -> MarkerSet {
         group: MarkerGroup::Windshield,
         position_m: position,
         sigma_m: None,
+        table_group: None,
     }])
     .unwrap()
 }

@@ -1,0 +1,611 @@
+//! Conformal calibration of a fitted gaze model, per predicted zone (Mondrian), with the
+//! correlation of θ and φ: the `calibrated` preset.
+//!
+//! A fitted phase model predicts, per frame, independent Gaussians for θ and φ. The calibration
+//! adds, from the **training drivers only**:
+//!
+//! 1. **Held-out scores, by driver.** For each training driver d, the θ/φ GPs are refitted on
+//!    the other training drivers at the fitted model's hyperparameters (no search; an even
+//!    thinning to [`CalibrationOptions::inner_frames`] frames), and d's frames (a seeded
+//!    sample of at most [`CalibrationOptions::scores_per_driver`]) are predicted: standardized
+//!    residuals `d = (Δθ/σθ, Δφ/σφ)`. Drivers, not frames, are the exchangeable units, so the
+//!    residuals of a driver come from a model that never saw that driver (the driver-level
+//!    jackknife; with [`CalibrationOptions::driver_folds`] > 0, driver-level K-fold CV).
+//! 2. **Zones known at prediction time** ([`ZoneRule`]): the Table I group of the marker
+//!    nearest to the *predicted* mean direction (computed from the frame's own head position
+//!    and normalization), never the true marker's group, which a deployed system does not
+//!    know.
+//! 3. **Shape per zone** ([`CalibrationOptions::correlation`]): the driver-weighted second
+//!    moment `C = E[d dᵀ]` of the zone's standardized residuals, so the predictive covariance is
+//!    `Σ(x) = D(x) C D(x)`, `D = diag(σθ(x), σφ(x))` — correlated angles, rotated ellipses.
+//! 4. **Conformal quantiles per zone** ([`CalibrationOptions::conformal`]): scores
+//!    `s = dᵀ C⁻¹ d` (the squared Mahalanobis distance under the calibrated shape); the region
+//!    of level p is `{ΔᵀΣ⁻¹Δ ≤ q_p}` with `q_p` the driver-weighted quantile of the zone's scores
+//!    at level `⌈p (N + 1)⌉ / N` (N scores; each driver weighs the same, spread over its
+//!    frames). Without `conformal`, `q_p` is the χ²₂ quantile `−2 ln(1 − p)`.
+//!
+//! A zone with fewer than [`MIN_ZONE_DRIVERS`] drivers or [`MIN_ZONE_FRAMES`] scores uses the
+//! pooled calibration of all zones.
+//!
+//! # What is guaranteed, and what is not
+//!
+//! - **Holds (finite sample):** if the calibration scores and the new frame's score are
+//!   exchangeable — i.i.d. frames, or one frame per exchangeable driver with the jackknife's
+//!   models — the region of level p holds the truth with probability ≥ p (and < p + 1/(N + 1)
+//!   for continuous scores), per zone (Mondrian: conditional on the zone). The tests check
+//!   this on exchangeable synthetic data over many seeds.
+//! - **Does not hold exactly:** frames of one driver are dependent, and the pooled quantile
+//!   uses many per driver: the coverage for a *new driver* is then p up to the between-driver
+//!   spread (an error shrinking like 1/√K for K drivers), not ≥ p in finite samples. An exact
+//!   driver-level guarantee (one score per driver) needs ⌈p (K + 1)⌉ ≤ K: with the study's 15
+//!   training drivers it exists only up to p = 15/16 = 93.75%, so not at 95%. Also the test
+//!   frames are predicted with the model of all training drivers, not with the held-out models
+//!   (the jackknife, not jackknife+), and the hyperparameters and the per-zone shape `C` were
+//!   estimated on data that include the calibration drivers: both make the scores nearly, not
+//!   exactly, exchangeable. And the guarantee is per *predicted* zone: conditional on the true
+//!   marker group (Table I's columns) nothing is guaranteed, since frames of one true group fall
+//!   in several predicted zones.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use gazemap_formats::MarkerSet;
+use gazemap_geometry::GazeAngles;
+use nalgebra::{Point3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::StudyError;
+use crate::evaluate::{Group, TableGroups};
+use crate::model::{PhaseModel, ValidGazeModelParams};
+use crate::normalize::{MarkerMapping, Normalizer, PoseStats, Sample};
+use crate::region::{ConfidenceRegion, GazeDistribution, chi2_2dof_radius, normalized_distance};
+
+/// A zone with fewer calibration drivers than this uses the pooled calibration.
+pub const MIN_ZONE_DRIVERS: usize = 3;
+/// A zone with fewer calibration scores than this uses the pooled calibration.
+pub const MIN_ZONE_FRAMES: usize = 100;
+/// Levels of the stored quantile table: `QUANTILE_STEPS − 1` levels `i / QUANTILE_STEPS`.
+pub const QUANTILE_STEPS: usize = 1000;
+
+/// How a frame's zone is decided from what is known when predicting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ZoneRule {
+    /// The Table I group of the marker nearest (in angle) to the predicted mean direction.
+    PredictedGroup,
+    /// One zone for every frame (no Mondrian split).
+    Pooled,
+}
+
+/// Options of the calibration (part of [`crate::GazeModelParams`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationOptions {
+    /// The zones (Mondrian groups).
+    pub zones: ZoneRule,
+    /// Per-zone 2×2 shape of the standardized residuals (rotated ellipses); `false`: the
+    /// identity (axis-aligned ellipses).
+    pub correlation: bool,
+    /// Conformal quantiles of the scores; `false`: the χ²₂ quantiles of the Gaussian.
+    pub conformal: bool,
+    /// At most this many frames in each inner fit (an even thinning).
+    pub inner_frames: usize,
+    /// At most this many scores of each held-out training driver (a seeded sample).
+    pub scores_per_driver: usize,
+    /// 0: leave one driver out; K ≥ 2: K folds of drivers (sorted ids dealt round-robin).
+    pub driver_folds: usize,
+}
+
+impl Default for CalibrationOptions {
+    /// Mondrian by predicted group, correlated, conformal; 6000 inner frames, 600 scores per
+    /// driver, leave one driver out.
+    fn default() -> Self {
+        Self {
+            zones: ZoneRule::PredictedGroup,
+            correlation: true,
+            conformal: true,
+            inner_frames: 6000,
+            scores_per_driver: 600,
+            driver_folds: 0,
+        }
+    }
+}
+
+impl CalibrationOptions {
+    /// Checks the ranges.
+    pub fn check(&self) -> Result<(), StudyError> {
+        let bad = |key: &str, value: usize, reason: &str| StudyError::InvalidModelOption {
+            key: format!("calibration.{key}"),
+            value: value.to_string(),
+            reason: reason.to_owned(),
+        };
+        if self.inner_frames < 100 {
+            return Err(bad("inner_frames", self.inner_frames, "must be at least 100"));
+        }
+        if self.scores_per_driver < 10 {
+            return Err(bad(
+                "scores_per_driver",
+                self.scores_per_driver,
+                "must be at least 10",
+            ));
+        }
+        if self.driver_folds == 1 {
+            return Err(bad("driver_folds", 1, "0 (leave one out) or at least 2"));
+        }
+        Ok(())
+    }
+}
+
+/// A zone of the calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Zone {
+    /// Nearest marker in the left-windshield group.
+    LeftWindshield,
+    /// Nearest marker in the right-windshield group.
+    RightWindshield,
+    /// Nearest marker outside the windshield.
+    OutsideWindshield,
+    /// Nearest marker in no group of the table.
+    Ungrouped,
+    /// Every frame ([`ZoneRule::Pooled`], and the fallback).
+    All,
+}
+
+impl Zone {
+    fn of_group(g: Option<Group>) -> Self {
+        match g {
+            Some(Group::LeftWindshield) => Zone::LeftWindshield,
+            Some(Group::RightWindshield) => Zone::RightWindshield,
+            Some(Group::OutsideWindshield) => Zone::OutsideWindshield,
+            Some(Group::All) | None => Zone::Ungrouped,
+        }
+    }
+}
+
+/// A marker of the car as the zone rule needs it (the calibration is self-contained).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneMarker {
+    /// Marker id.
+    pub id: u32,
+    /// Position in the driver-camera frame, metres.
+    pub position_m: [f64; 3],
+    /// Its zone (from its Table I group).
+    pub zone: Zone,
+}
+
+/// The calibration of one zone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneCalibration {
+    /// The zone.
+    pub zone: Zone,
+    /// Calibration drivers with scores in the zone.
+    pub drivers: usize,
+    /// Scores in the zone.
+    pub frames: usize,
+    /// Shape `C = [c_θθ, c_θφ, c_φφ]` of the standardized residuals (identity without
+    /// correlation).
+    pub shape: [f64; 3],
+    /// Driver-weighted quantiles of the scores at levels `i / QUANTILE_STEPS`,
+    /// `i = 1 … QUANTILE_STEPS − 1`, then the largest score.
+    pub quantiles: Vec<f64>,
+    /// Maximum-likelihood scale `c` of a Gaussian `N(μ, c Σ)` fitted to the scores
+    /// (`c = E[s] / 2`): the calibrated density of the NLPD.
+    pub density_scale: f64,
+}
+
+/// A fitted calibration of one phase model (stored in the model file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Options it was computed with.
+    pub options: CalibrationOptions,
+    /// The marker mapping of the model's angles (for the marker directions of the zone rule).
+    pub mapping: MarkerMapping,
+    /// The drivers whose held-out scores calibrate (the training drivers; sorted).
+    pub drivers: Vec<String>,
+    /// The car's markers.
+    pub markers: Vec<ZoneMarker>,
+    /// Per zone (only zones with enough data).
+    pub zones: Vec<ZoneCalibration>,
+    /// All scores together.
+    pub pooled: ZoneCalibration,
+}
+
+/// A held-out standardized residual with its driver and zone.
+#[derive(Debug, Clone, Copy)]
+struct Residual {
+    driver: usize,
+    zone: Zone,
+    d: [f64; 2],
+}
+
+/// The direction from a frame's head to a marker in the model's angle space, from the
+/// frame's normalized input and its driver's statistics (the same map as
+/// [`Normalizer::target`]).
+pub fn marker_direction(
+    mapping: MarkerMapping,
+    stats: &PoseStats,
+    input: &[f64; 6],
+    marker: &Point3<f64>,
+) -> Vector3<f64> {
+    let normalized = Vector3::new(input[0], input[1], input[2]);
+    let head = Point3::new(
+        stats.mean[0] + stats.sd[0] * input[0],
+        stats.mean[1] + stats.sd[1] * input[1],
+        stats.mean[2] + stats.sd[2] * input[2],
+    );
+    match mapping {
+        MarkerMapping::None => marker - head,
+        MarkerMapping::Eq1 => stats.normalize_point(marker) - normalized,
+        MarkerMapping::MeanHeadFrame => {
+            stats.mean_angles().to_rotation().inverse() * (marker - head)
+        }
+    }
+}
+
+/// The weighted quantile of `(score, weight)` pairs sorted by score: the smallest score whose
+/// cumulative weight reaches `level` of the total (`level` ≥ 1: the largest score).
+pub fn weighted_quantile(sorted: &[(f64, f64)], level: f64) -> f64 {
+    let total: f64 = sorted.iter().map(|p| p.1).sum();
+    let target = level * total;
+    let mut acc = 0.0;
+    for &(s, w) in sorted {
+        acc += w;
+        if acc >= target * (1.0 - 1e-12) {
+            return s;
+        }
+    }
+    sorted.last().map_or(f64::INFINITY, |p| p.0)
+}
+
+/// The conformal level of `p` with `n` scores, `⌈p (n + 1)⌉ / n` (≥ 1: the largest score).
+pub fn conformal_level(p: f64, n: usize) -> f64 {
+    ((p * (n as f64 + 1.0)).ceil() / n.max(1) as f64).min(1.0)
+}
+
+fn zone_calibration(zone: Zone, residuals: &[&Residual], correlation: bool) -> ZoneCalibration {
+    // Each driver weighs the same, spread over its frames in the zone.
+    let mut per_driver: BTreeMap<usize, usize> = BTreeMap::new();
+    for r in residuals {
+        *per_driver.entry(r.driver).or_default() += 1;
+    }
+    let weight = |r: &Residual| 1.0 / (per_driver.len() as f64 * per_driver[&r.driver] as f64);
+    let shape = if correlation {
+        let mut c = [0.0; 3];
+        for r in residuals {
+            let w = weight(r);
+            c[0] += w * r.d[0] * r.d[0];
+            c[1] += w * r.d[0] * r.d[1];
+            c[2] += w * r.d[1] * r.d[1];
+        }
+        c
+    } else {
+        [1.0, 0.0, 1.0]
+    };
+    let mut scores: Vec<(f64, f64)> = residuals
+        .iter()
+        .map(|r| (mahalanobis2_standardized(&shape, r.d), weight(r)))
+        .collect();
+    scores.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut quantiles: Vec<f64> = (1..QUANTILE_STEPS)
+        .map(|i| weighted_quantile(&scores, i as f64 / QUANTILE_STEPS as f64))
+        .collect();
+    quantiles.push(scores.last().map_or(f64::INFINITY, |p| p.0));
+    let mean_score: f64 = scores.iter().map(|(s, w)| s * w).sum();
+    ZoneCalibration {
+        zone,
+        drivers: per_driver.len(),
+        frames: residuals.len(),
+        shape,
+        quantiles,
+        density_scale: (mean_score / 2.0).max(1e-12),
+    }
+}
+
+/// `dᵀ C⁻¹ d` for a 2×2 shape `C`.
+fn mahalanobis2_standardized(c: &[f64; 3], d: [f64; 2]) -> f64 {
+    let det = c[0] * c[2] - c[1] * c[1];
+    (c[2] * d[0] * d[0] - 2.0 * c[1] * d[0] * d[1] + c[0] * d[1] * d[1]) / det
+}
+
+impl ZoneCalibration {
+    /// The driver-weighted score quantile at `level` (linear between stored levels).
+    pub fn quantile(&self, level: f64) -> f64 {
+        let x = level * QUANTILE_STEPS as f64;
+        if x <= 1.0 {
+            return self.quantiles[0];
+        }
+        let last = self.quantiles.len() - 1;
+        if x >= QUANTILE_STEPS as f64 {
+            return self.quantiles[last];
+        }
+        let i = x.floor() as usize; // level i / STEPS is quantiles[i - 1]
+        let t = x - i as f64;
+        let lo = self.quantiles[i - 1];
+        let hi = self.quantiles[i.min(last)];
+        lo + t * (hi - lo)
+    }
+}
+
+/// A prediction under a calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibratedGaze<'a> {
+    /// The model's independent-angles prediction.
+    pub dist: GazeDistribution,
+    /// The zone it falls in.
+    pub zone: Zone,
+    /// The calibration used (its zone's, or the pooled one).
+    pub calibration: &'a ZoneCalibration,
+    conformal: bool,
+}
+
+impl CalibratedGaze<'_> {
+    /// The predictive covariance `Σ = D C D`, `[Σθθ, Σθφ, Σφφ]`, radians².
+    pub fn covariance(&self) -> [f64; 3] {
+        let (a, b) = (self.dist.sd_theta, self.dist.sd_phi);
+        let c = &self.calibration.shape;
+        [c[0] * a * a, c[1] * a * b, c[2] * b * b]
+    }
+
+    /// The score of a direction: `ΔᵀΣ⁻¹Δ`.
+    pub fn score(&self, theta: f64, phi: f64) -> f64 {
+        let d = [
+            normalized_distance(theta, self.dist.theta, self.dist.sd_theta),
+            normalized_distance(phi, self.dist.phi, self.dist.sd_phi),
+        ];
+        mahalanobis2_standardized(&self.calibration.shape, d)
+    }
+
+    /// The score threshold of level `level` (conformal quantile or χ²₂ quantile).
+    pub fn threshold(&self, level: f64) -> Result<f64, StudyError> {
+        let chi2 = chi2_2dof_radius(level)?.powi(2);
+        if !self.conformal {
+            return Ok(chi2);
+        }
+        Ok(self
+            .calibration
+            .quantile(conformal_level(level, self.calibration.frames)))
+    }
+
+    /// The region of a level: the rotated ellipse `ΔᵀΣ⁻¹Δ ≤ q`.
+    pub fn region(&self, level: f64) -> Result<ConfidenceRegion, StudyError> {
+        let q = self.threshold(level)?;
+        Ok(ConfidenceRegion::from_covariance(
+            level,
+            self.dist.theta,
+            self.dist.phi,
+            self.covariance(),
+            q,
+        ))
+    }
+
+    /// Negative log density of a direction under the calibrated Gaussian `N(μ, c Σ)` (nats,
+    /// per radian²; `c = 1` without conformal calibration).
+    pub fn neg_log_density(&self, theta: f64, phi: f64) -> f64 {
+        let c = if self.conformal {
+            self.calibration.density_scale
+        } else {
+            1.0
+        };
+        let s = self.covariance();
+        let det = c * c * (s[0] * s[2] - s[1] * s[1]);
+        0.5 * self.score(theta, phi) / c + (2.0 * std::f64::consts::PI).ln() + 0.5 * det.ln()
+    }
+}
+
+impl Calibration {
+    /// The zone of a prediction for a frame with normalized `input` of a driver and phase
+    /// with statistics `stats`.
+    pub fn zone_of(&self, stats: &PoseStats, input: &[f64; 6], dist: &GazeDistribution) -> Zone {
+        if self.options.zones == ZoneRule::Pooled || self.markers.is_empty() {
+            return Zone::All;
+        }
+        let u = GazeAngles::new(dist.theta, dist.phi)
+            .to_direction()
+            .into_inner();
+        let mut best = (f64::NEG_INFINITY, Zone::Ungrouped);
+        for m in &self.markers {
+            let d = marker_direction(self.mapping, stats, input, &Point3::from(m.position_m));
+            let n = d.norm();
+            if n > 0.0 && n.is_finite() {
+                let c = u.dot(&d) / n;
+                if c > best.0 {
+                    best = (c, m.zone);
+                }
+            }
+        }
+        best.1
+    }
+
+    /// The calibration of a zone (the pooled one when the zone had too little data).
+    pub fn zone(&self, zone: Zone) -> &ZoneCalibration {
+        self.zones
+            .iter()
+            .find(|z| z.zone == zone)
+            .unwrap_or(&self.pooled)
+    }
+
+    /// Applies the calibration to a prediction.
+    pub fn apply(
+        &self,
+        stats: &PoseStats,
+        input: &[f64; 6],
+        dist: GazeDistribution,
+    ) -> CalibratedGaze<'_> {
+        let zone = self.zone_of(stats, input, &dist);
+        CalibratedGaze {
+            dist,
+            zone,
+            calibration: self.zone(zone),
+            conformal: self.options.conformal,
+        }
+    }
+}
+
+/// Separates the calibration's sampling stream from the others.
+const CALIBRATION_SALT: u64 = 0x6361_6c69_6272_6174;
+
+/// Calibrates a phase model fitted on `train` (one phase) from the training drivers alone:
+/// see the module documentation. `normalizer` must hold the statistics of every driver of
+/// `train`; `groups` gives each marker's zone.
+pub fn calibrate(
+    params: &ValidGazeModelParams,
+    model: &PhaseModel,
+    train: &[&Sample],
+    normalizer: &Normalizer,
+    markers: &MarkerSet,
+    groups: &TableGroups,
+) -> Result<Calibration, StudyError> {
+    let options = params.params().calibration;
+    options.check()?;
+    let mapping = params.params().normalization.markers;
+    let drivers: Vec<String> = train
+        .iter()
+        .map(|s| s.driver.clone())
+        .collect::<BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let Some(first) = train.first() else {
+        return Err(StudyError::NoLabelledFrames {
+            what: "the calibration".to_owned(),
+        });
+    };
+    let phase = first.phase;
+    if drivers.len() < 2 {
+        return Err(StudyError::TooFewDrivers {
+            phase,
+            count: drivers.len(),
+            drivers: drivers.join(", "),
+        });
+    }
+    let zone_markers: Vec<ZoneMarker> = markers
+        .iter()
+        .map(|m| ZoneMarker {
+            id: m.id,
+            position_m: m.position_m.coords.into(),
+            zone: Zone::of_group(groups.group(m.id)),
+        })
+        .collect();
+    let mut calibration = Calibration {
+        options,
+        mapping,
+        drivers: drivers.clone(),
+        markers: zone_markers,
+        zones: Vec::new(),
+        pooled: ZoneCalibration {
+            zone: Zone::All,
+            drivers: 0,
+            frames: 0,
+            shape: [1.0, 0.0, 1.0],
+            quantiles: vec![0.0],
+            density_scale: 1.0,
+        },
+    };
+    // Driver folds: each driver alone, or K groups dealt round-robin from the sorted ids.
+    let k = if options.driver_folds == 0 {
+        drivers.len()
+    } else {
+        options.driver_folds.min(drivers.len())
+    };
+    let fold_of = |d: usize| d % k;
+    let index: BTreeMap<&str, usize> = drivers
+        .iter()
+        .enumerate()
+        .map(|(i, d)| (d.as_str(), i))
+        .collect();
+    let seed = params.params().seed;
+    let per_fold: Vec<Vec<Residual>> = (0..k)
+        .into_par_iter()
+        .map(|fold| -> Result<Vec<Residual>, StudyError> {
+            let (inner, held): (Vec<&Sample>, Vec<&Sample>) = train
+                .iter()
+                .partition(|s| fold_of(index[s.driver.as_str()]) != fold);
+            let (theta, phi) = params.refit_fixed(model, &inner, options.inner_frames)?;
+            let inner_model = PhaseModel {
+                theta,
+                phi,
+                search: model.search.clone(),
+                drivers: Vec::new(),
+                frames: inner.len(),
+                calibration: None,
+            };
+            let mut out = Vec::new();
+            let mut by_driver: BTreeMap<usize, Vec<&Sample>> = BTreeMap::new();
+            for s in held {
+                by_driver.entry(index[s.driver.as_str()]).or_default().push(s);
+            }
+            for (d, frames) in by_driver {
+                let chosen: Vec<&Sample> = if frames.len() > options.scores_per_driver {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ CALIBRATION_SALT);
+                    rng.set_stream(d as u64);
+                    let mut idx = rand::seq::index::sample(
+                        &mut rng,
+                        frames.len(),
+                        options.scores_per_driver,
+                    )
+                    .into_vec();
+                    idx.sort_unstable();
+                    idx.into_iter().map(|i| frames[i]).collect()
+                } else {
+                    frames
+                };
+                let inputs: Vec<[f64; 6]> = chosen.iter().map(|s| s.input).collect();
+                let predictions = inner_model.predict(&inputs)?;
+                let stats = normalizer.stats(&drivers[d], phase)?;
+                for (s, p) in chosen.iter().zip(predictions) {
+                    out.push(Residual {
+                        driver: d,
+                        zone: calibration.zone_of(stats, &s.input, &p),
+                        d: [
+                            normalized_distance(s.target.theta, p.theta, p.sd_theta),
+                            normalized_distance(s.target.phi, p.phi, p.sd_phi),
+                        ],
+                    });
+                }
+            }
+            Ok(out)
+        })
+        .collect::<Result<_, _>>()?;
+    let residuals: Vec<Residual> = per_fold.into_iter().flatten().collect();
+    let all: Vec<&Residual> = residuals.iter().collect();
+    calibration.pooled = zone_calibration(Zone::All, &all, options.correlation);
+    if options.zones == ZoneRule::PredictedGroup {
+        for zone in [
+            Zone::LeftWindshield,
+            Zone::RightWindshield,
+            Zone::OutsideWindshield,
+            Zone::Ungrouped,
+        ] {
+            let of_zone: Vec<&Residual> = residuals.iter().filter(|r| r.zone == zone).collect();
+            let n_drivers = of_zone.iter().map(|r| r.driver).collect::<BTreeSet<_>>().len();
+            if n_drivers >= MIN_ZONE_DRIVERS && of_zone.len() >= MIN_ZONE_FRAMES {
+                calibration
+                    .zones
+                    .push(zone_calibration(zone, &of_zone, options.correlation));
+            }
+        }
+    }
+    Ok(calibration)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weighted_quantiles_and_the_conformal_level() {
+        let s: Vec<(f64, f64)> = (1..=10).map(|i| (i as f64, 1.0)).collect();
+        assert_eq!(weighted_quantile(&s, 0.5), 5.0);
+        assert_eq!(weighted_quantile(&s, 0.51), 6.0);
+        assert_eq!(weighted_quantile(&s, 1.0), 10.0);
+        // ⌈0.9 · 11⌉ / 10 = 1: the largest score.
+        assert_eq!(conformal_level(0.9, 10), 1.0);
+        assert!((conformal_level(0.5, 10) - 0.6).abs() < 1e-15);
+        // Unequal weights: a driver with one frame weighs as much as one with three.
+        let w = [(1.0, 0.5), (2.0, 0.5 / 3.0), (3.0, 0.5 / 3.0), (4.0, 0.5 / 3.0)];
+        assert_eq!(weighted_quantile(&w, 0.5), 1.0);
+        assert_eq!(weighted_quantile(&w, 0.6), 2.0);
+    }
+}
