@@ -55,6 +55,10 @@ fn a_quick_demo_prints_table1_and_writes_the_report() {
         "report.md",
         "fig5_parked.png",
         "fig5_driving.png",
+        "reliability_all.png",
+        "reliability_left_windshield.png",
+        "reliability_right_windshield.png",
+        "reliability_outside_windshield.png",
         "data/frames.csv",
         "data/markers.json",
     ] {

@@ -46,6 +46,8 @@ pub enum PresetArg {
 pub enum ZonesArg {
     /// The Table I group of the marker nearest to the predicted gaze.
     PredictedGroup,
+    /// The marker nearest to the predicted gaze.
+    PredictedMarker,
     /// One zone for every frame.
     Pooled,
 }
@@ -182,7 +184,7 @@ pub struct ModelArgs {
     #[arg(long, value_name = "N", default_value_t = GazeModelParams::new(Preset::Full).seed)]
     pub model_seed: u64,
     /// --preset calibrated: the zones calibrated separately (Mondrian groups).
-    #[arg(long, value_enum, default_value = "predicted-group")]
+    #[arg(long, value_enum, default_value = "predicted-marker")]
     pub calibration_zones: ZonesArg,
     /// --preset calibrated: no per-zone correlation of θ and φ (axis-aligned ellipses).
     #[arg(long)]
@@ -218,6 +220,7 @@ impl ModelArgs {
             .calibration(CalibrationOptions {
                 zones: match self.calibration_zones {
                     ZonesArg::PredictedGroup => ZoneRule::PredictedGroup,
+                    ZonesArg::PredictedMarker => ZoneRule::PredictedMarker,
                     ZonesArg::Pooled => ZoneRule::Pooled,
                 },
                 correlation: !self.no_correlation,
@@ -238,7 +241,8 @@ impl ModelArgs {
 /// both phases (docs/model.md), prints Table I and writes, in DIR: data/ (frames.csv,
 /// markers.json, study.toml: the simulated recording, to re-run `gazemap evaluate` on),
 /// table1.md, table1.csv, table1.json, report.json (extra metrics, per marker, per fold),
-/// report.md, and fig5_parked.png, fig5_driving.png (Fig. 5 of one fold).
+/// report.md, fig5_parked.png, fig5_driving.png (Fig. 5 of one fold) and reliability_<group>.png
+/// (coverage against nominal level, 5–95%, per marker group of Table I).
 ///
 /// --quick runs a small study (4 drivers, 2 looks per marker) and a smaller model in a few
 /// seconds, to check that everything works.
@@ -288,7 +292,12 @@ pub struct DemoArgs {
 /// Writes, in DIR: table1.md, table1.csv, table1.json (Table I: coverage of the 50/75/95%
 /// regions, train and test, all markers and the paper's three groups, mean over folds),
 /// report.json (solid angle of the 95% region, angular error, NLPD, per marker, per fold),
-/// report.md and fig5_<phase>.png.
+/// report.md, fig5_<phase>.png and reliability_<group>.png (coverage against nominal level,
+/// 5–95%, per marker group). The groups of Table I come from the markers file's `table_group`
+/// keys (the paper's ids for a paper-numbered car without them; docs/model.md).
+///
+/// --preset calibrated adds a conformal calibration per predicted zone, with correlated
+/// angles, from the training drivers alone (leave one training driver out inside each fold).
 ///
 /// Every driver needs labelled frames (a `target` column naming a marker of the markers
 /// file) in every evaluated phase, and each phase needs at least 2 drivers.
@@ -515,6 +524,13 @@ fn evaluate_and_write(
         gazemap_formats::write_bytes_atomic(&path, &png)?;
         written.push(path);
     }
+    // Reliability diagrams, one per marker group of Table I (held-out drivers, both phases).
+    for g in gazemap_study::Group::ALL {
+        let png = figure::render_reliability_png(&evaluation, g)?;
+        let path = out.join(format!("reliability_{}.png", g.as_str()));
+        gazemap_formats::write_bytes_atomic(&path, &png)?;
+        written.push(path);
+    }
     bar.finish_and_clear();
     Ok((evaluation, written))
 }
@@ -586,6 +602,7 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         model.inducing = model.inducing.min(48);
         model.search_frames = model.search_frames.min(1500);
         model.subset = model.subset.min(1000);
+        model.calibration_frames = model.calibration_frames.min(1500);
     }
     let params = model.params()?;
     let mut config = if args.quick {

@@ -11,9 +11,9 @@
 //!    residuals `d = (Δθ/σθ, Δφ/σφ)`. Drivers, not frames, are the exchangeable units, so the
 //!    residuals of a driver come from a model that never saw that driver (the driver-level
 //!    jackknife; with [`CalibrationOptions::driver_folds`] > 0, driver-level K-fold CV).
-//! 2. **Zones known at prediction time** ([`ZoneRule`]): the Table I group of the marker
-//!    nearest to the *predicted* mean direction (computed from the frame's own head position
-//!    and normalization), never the true marker's group, which a deployed system does not
+//! 2. **Zones known at prediction time** ([`ZoneRule`]): the marker nearest to the *predicted*
+//!    mean direction (computed from the frame's own head position and normalization), or its
+//!    Table I group — never the true marker or its group, which a deployed system does not
 //!    know.
 //! 3. **Shape per zone** ([`CalibrationOptions::correlation`]): the driver-weighted second
 //!    moment `C = E[d dᵀ]` of the zone's standardized residuals, so the predictive covariance is
@@ -75,6 +75,8 @@ pub const QUANTILE_STEPS: usize = 1000;
 pub enum ZoneRule {
     /// The Table I group of the marker nearest (in angle) to the predicted mean direction.
     PredictedGroup,
+    /// The marker nearest (in angle) to the predicted mean direction.
+    PredictedMarker,
     /// One zone for every frame (no Mondrian split).
     Pooled,
 }
@@ -99,16 +101,16 @@ pub struct CalibrationOptions {
 }
 
 impl Default for CalibrationOptions {
-    /// Mondrian by predicted group, correlated, conformal; 6000 inner frames, 600 scores per
-    /// driver, leave one driver out.
+    /// Mondrian by predicted marker, correlated, conformal; 6000 inner frames, 1500 scores
+    /// per driver, 5 folds of drivers (chosen by evaluation: `docs/model.md`).
     fn default() -> Self {
         Self {
-            zones: ZoneRule::PredictedGroup,
+            zones: ZoneRule::PredictedMarker,
             correlation: true,
             conformal: true,
             inner_frames: 6000,
-            scores_per_driver: 600,
-            driver_folds: 0,
+            scores_per_driver: 1500,
+            driver_folds: 5,
         }
     }
 }
@@ -122,7 +124,11 @@ impl CalibrationOptions {
             reason: reason.to_owned(),
         };
         if self.inner_frames < 100 {
-            return Err(bad("inner_frames", self.inner_frames, "must be at least 100"));
+            return Err(bad(
+                "inner_frames",
+                self.inner_frames,
+                "must be at least 100",
+            ));
         }
         if self.scores_per_driver < 10 {
             return Err(bad(
@@ -152,6 +158,8 @@ pub enum Zone {
     Ungrouped,
     /// Every frame ([`ZoneRule::Pooled`], and the fallback).
     All,
+    /// Nearest marker ([`ZoneRule::PredictedMarker`]).
+    Marker(u32),
 }
 
 impl Zone {
@@ -289,9 +297,23 @@ fn zone_calibration(zone: Zone, residuals: &[&Residual], correlation: bool) -> Z
         .map(|r| (mahalanobis2_standardized(&shape, r.d), weight(r)))
         .collect();
     scores.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut quantiles: Vec<f64> = (1..QUANTILE_STEPS)
-        .map(|i| weighted_quantile(&scores, i as f64 / QUANTILE_STEPS as f64))
-        .collect();
+    // One pass over the sorted scores for every level (the same rule as `weighted_quantile`).
+    let total: f64 = scores.iter().map(|p| p.1).sum();
+    let mut quantiles = Vec::with_capacity(QUANTILE_STEPS);
+    let (mut k, mut acc) = (0usize, 0.0);
+    for i in 1..QUANTILE_STEPS {
+        let target = i as f64 / QUANTILE_STEPS as f64 * total * (1.0 - 1e-12);
+        while k < scores.len() && acc + scores[k].1 < target {
+            acc += scores[k].1;
+            k += 1;
+        }
+        quantiles.push(
+            scores
+                .get(k)
+                .or(scores.last())
+                .map_or(f64::INFINITY, |p| p.0),
+        );
+    }
     quantiles.push(scores.last().map_or(f64::INFINITY, |p| p.0));
     let mean_score: f64 = scores.iter().map(|(s, w)| s * w).sum();
     ZoneCalibration {
@@ -412,7 +434,11 @@ impl Calibration {
             if n > 0.0 && n.is_finite() {
                 let c = u.dot(&d) / n;
                 if c > best.0 {
-                    best = (c, m.zone);
+                    let zone = match self.options.zones {
+                        ZoneRule::PredictedMarker => Zone::Marker(m.id),
+                        _ => m.zone,
+                    };
+                    best = (c, zone);
                 }
             }
         }
@@ -534,18 +560,18 @@ pub fn calibrate(
             let mut out = Vec::new();
             let mut by_driver: BTreeMap<usize, Vec<&Sample>> = BTreeMap::new();
             for s in held {
-                by_driver.entry(index[s.driver.as_str()]).or_default().push(s);
+                by_driver
+                    .entry(index[s.driver.as_str()])
+                    .or_default()
+                    .push(s);
             }
             for (d, frames) in by_driver {
                 let chosen: Vec<&Sample> = if frames.len() > options.scores_per_driver {
                     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ CALIBRATION_SALT);
                     rng.set_stream(d as u64);
-                    let mut idx = rand::seq::index::sample(
-                        &mut rng,
-                        frames.len(),
-                        options.scores_per_driver,
-                    )
-                    .into_vec();
+                    let mut idx =
+                        rand::seq::index::sample(&mut rng, frames.len(), options.scores_per_driver)
+                            .into_vec();
                     idx.sort_unstable();
                     idx.into_iter().map(|i| frames[i]).collect()
                 } else {
@@ -571,15 +597,24 @@ pub fn calibrate(
     let residuals: Vec<Residual> = per_fold.into_iter().flatten().collect();
     let all: Vec<&Residual> = residuals.iter().collect();
     calibration.pooled = zone_calibration(Zone::All, &all, options.correlation);
-    if options.zones == ZoneRule::PredictedGroup {
-        for zone in [
+    let zones: Vec<Zone> = match options.zones {
+        ZoneRule::Pooled => Vec::new(),
+        ZoneRule::PredictedGroup => vec![
             Zone::LeftWindshield,
             Zone::RightWindshield,
             Zone::OutsideWindshield,
             Zone::Ungrouped,
-        ] {
+        ],
+        ZoneRule::PredictedMarker => markers.iter().map(|m| Zone::Marker(m.id)).collect(),
+    };
+    {
+        for zone in zones {
             let of_zone: Vec<&Residual> = residuals.iter().filter(|r| r.zone == zone).collect();
-            let n_drivers = of_zone.iter().map(|r| r.driver).collect::<BTreeSet<_>>().len();
+            let n_drivers = of_zone
+                .iter()
+                .map(|r| r.driver)
+                .collect::<BTreeSet<_>>()
+                .len();
             if n_drivers >= MIN_ZONE_DRIVERS && of_zone.len() >= MIN_ZONE_FRAMES {
                 calibration
                     .zones
@@ -604,8 +639,156 @@ mod tests {
         assert_eq!(conformal_level(0.9, 10), 1.0);
         assert!((conformal_level(0.5, 10) - 0.6).abs() < 1e-15);
         // Unequal weights: a driver with one frame weighs as much as one with three.
-        let w = [(1.0, 0.5), (2.0, 0.5 / 3.0), (3.0, 0.5 / 3.0), (4.0, 0.5 / 3.0)];
+        let w = [
+            (1.0, 0.5),
+            (2.0, 0.5 / 3.0),
+            (3.0, 0.5 / 3.0),
+            (4.0, 0.5 / 3.0),
+        ];
         assert_eq!(weighted_quantile(&w, 0.5), 1.0);
         assert_eq!(weighted_quantile(&w, 0.6), 2.0);
+    }
+
+    use rand::Rng;
+    use rand_distr::{Distribution, StandardNormal, StudentT};
+
+    /// A pooled calibration of `residuals` (one zone).
+    fn pooled(residuals: &[Residual], correlation: bool) -> Calibration {
+        let refs: Vec<&Residual> = residuals.iter().collect();
+        Calibration {
+            options: CalibrationOptions {
+                zones: ZoneRule::Pooled,
+                correlation,
+                ..Default::default()
+            },
+            mapping: MarkerMapping::None,
+            drivers: Vec::new(),
+            markers: Vec::new(),
+            zones: Vec::new(),
+            pooled: zone_calibration(Zone::All, &refs, correlation),
+        }
+    }
+
+    /// A misspecified model's standardized residuals: correlated, heavy-tailed (Student t,
+    /// 4 dof), scaled by `scale`.
+    fn residual(rng: &mut ChaCha8Rng, driver: usize, scale: f64) -> Residual {
+        let t = StudentT::new(4.0).unwrap();
+        let (a, b): (f64, f64) = (t.sample(rng), StandardNormal.sample(rng));
+        Residual {
+            driver,
+            zone: Zone::All,
+            d: [scale * a, scale * (0.7 * a + 0.5 * b)],
+        }
+    }
+
+    #[test]
+    fn the_finite_sample_guarantee_holds_on_exchangeable_data() {
+        // Exchangeable data: every calibration score and the test score are i.i.d. (20
+        // "drivers" × 10 frames, equal weights). Over 4000 seeds the coverage of the level-p
+        // region is ≥ p and < p + 1/(N + 1) (continuous scores), up to 3 Monte-Carlo standard
+        // errors.
+        let stats = PoseStats {
+            mean: [0.0; 6],
+            sd: [1.0; 6],
+            frames: 2,
+        };
+        let dist = GazeDistribution {
+            theta: 0.0,
+            phi: 0.0,
+            sd_theta: 1.0,
+            sd_phi: 1.0,
+        };
+        let seeds = 4000;
+        for p in [0.5, 0.75, 0.95] {
+            for correlation in [false, true] {
+                let (mut covered, mut chi2_covered) = (0usize, 0usize);
+                for seed in 0..seeds {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    // Residual scales in radians well below π (no wrapping of θ).
+                    let scale = rng.random_range(0.05..0.2);
+                    let residuals: Vec<Residual> = (0..200)
+                        .map(|i| residual(&mut rng, i / 10, scale))
+                        .collect();
+                    let c = pooled(&residuals, correlation);
+                    let g = c.apply(&stats, &[0.0; 6], dist);
+                    let test = residual(&mut rng, 99, scale);
+                    covered +=
+                        usize::from(g.score(test.d[0], test.d[1]) <= g.threshold(p).unwrap());
+                    chi2_covered += usize::from(
+                        dist.mahalanobis2(test.d[0], test.d[1])
+                            <= chi2_2dof_radius(p).unwrap().powi(2),
+                    );
+                }
+                let coverage = covered as f64 / seeds as f64;
+                let se = (p * (1.0 - p) / seeds as f64).sqrt();
+                assert!(
+                    coverage >= p - 3.0 * se && coverage <= p + 1.0 / 201.0 + 3.0 * se,
+                    "p = {p}, correlation {correlation}: coverage {coverage}"
+                );
+                // The uncalibrated χ² region of the same misspecified model (unit σ for
+                // residuals of 0.05–0.2), for contrast: far off the level.
+                let chi2 = chi2_covered as f64 / seeds as f64;
+                assert!((chi2 - p).abs() > 0.04, "the χ² region covers {chi2}");
+            }
+        }
+    }
+
+    #[test]
+    fn mondrian_zones_are_calibrated_separately() {
+        // Two zones with residual scales 0.5 and 2: the pooled quantile over-covers one and
+        // under-covers the other; per zone, each is covered at p.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut residuals = Vec::new();
+        for i in 0..4000 {
+            let (zone, scale) = if i % 2 == 0 {
+                (Zone::LeftWindshield, 0.5)
+            } else {
+                (Zone::OutsideWindshield, 2.0)
+            };
+            residuals.push(Residual {
+                zone,
+                ..residual(&mut rng, i % 40, scale)
+            });
+        }
+        let refs =
+            |z: Zone| -> Vec<&Residual> { residuals.iter().filter(|r| r.zone == z).collect() };
+        let left = zone_calibration(Zone::LeftWindshield, &refs(Zone::LeftWindshield), true);
+        let out = zone_calibration(
+            Zone::OutsideWindshield,
+            &refs(Zone::OutsideWindshield),
+            true,
+        );
+        let all: Vec<&Residual> = residuals.iter().collect();
+        let pooled = zone_calibration(Zone::All, &all, true);
+        let p = 0.9;
+        let level = conformal_level(p, 2000);
+        let (ql, qo, qp) = (
+            left.quantile(level),
+            out.quantile(level),
+            pooled.quantile(level),
+        );
+        // Shapes are scale-invariant in the score: the zone quantiles agree, while the shape
+        // carries the scale (c_θθ ≈ scale² · E[t²] = scale² · 2 for t with 4 dof).
+        assert!(
+            (left.shape[0] / out.shape[0] - 1.0 / 16.0).abs() < 0.02,
+            "{:?}",
+            left.shape
+        );
+        assert!((ql / qo - 1.0).abs() < 0.15, "{ql} {qo}");
+        // The pooled shape is dominated by the wide zone: the narrow zone's scores shrink.
+        let frac = |c: &ZoneCalibration, z: Zone| {
+            let r = refs(z);
+            r.iter()
+                .filter(|r| mahalanobis2_standardized(&c.shape, r.d) <= c.quantile(level))
+                .count() as f64
+                / r.len() as f64
+        };
+        assert!((frac(&left, Zone::LeftWindshield) - p).abs() < 0.01);
+        assert!((frac(&out, Zone::OutsideWindshield) - p).abs() < 0.01);
+        assert!(
+            frac(&pooled, Zone::LeftWindshield) > 0.98,
+            "pooled over-covers the narrow zone"
+        );
+        assert!(frac(&pooled, Zone::OutsideWindshield) < 0.85, "{qp}");
     }
 }

@@ -147,10 +147,8 @@ impl TableGroups {
             21 => Some(K::Gear),
             _ => None,
         };
-        let paper_numbered = markers.len() == 21
-            && markers
-                .iter()
-                .all(|m| paper_kind(m.id) == Some(m.group));
+        let paper_numbered =
+            markers.len() == 21 && markers.iter().all(|m| paper_kind(m.id) == Some(m.group));
         let source = if declared == markers.len() {
             GroupSource::File
         } else if paper_numbered {
@@ -401,6 +399,9 @@ pub struct FoldResult {
     /// The drivers whose held-out scores calibrated the model (`calibrated` only; never the
     /// test driver).
     pub calibration_drivers: Vec<String>,
+    /// The fold's calibration (`calibrated` only).
+    #[serde(skip)]
+    pub calibration: Option<crate::conformal::Calibration>,
     /// Test frames inside the ellipse of each [`RELIABILITY_LEVELS`] level, per group
     /// (`[group][level]`; the frames per group are `test.groups[g].n`).
     #[serde(skip)]
@@ -859,6 +860,7 @@ fn run_fold(
                 .as_ref()
                 .map(|c| c.drivers.clone())
                 .unwrap_or_default(),
+            calibration: model.calibration.clone(),
             reliability,
             theta: gp_summary(&model.theta, &model.search[0]),
             phi: gp_summary(&model.phi, &model.search[1]),

@@ -1,6 +1,7 @@
 //! Fig. 5 of the paper: the normalized distances (Eq. 3) `(dθ, dφ)` of every training and test
 //! sample of one fold, with the circles of the 50, 75 and 95% regions (radius
-//! `√(−2 ln(1 − p))`), rendered with `plotters` into memory and encoded as PNG bytes. No I/O.
+//! `√(−2 ln(1 − p))`), rendered with `plotters` into memory and encoded as PNG bytes; and the
+//! reliability diagram of each marker group ([`render_reliability_png`]). No I/O.
 //!
 //! Text uses DejaVu Sans, embedded (`assets/DejaVuSans.ttf`, Bitstream Vera licence with the
 //! DejaVu changes in the public domain; `assets/DejaVuSans-LICENSE.txt`).
@@ -141,6 +142,122 @@ pub fn render_fig5_png(data: &FigureData) -> Result<Vec<u8>, StudyError> {
     let rgb = render_fig5_rgb(data)?;
     let (w, h) = FIGURE_SIZE;
     let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| StudyError::Figure {
+        message: "RGB buffer of the wrong size".to_owned(),
+    })?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(plot_error)?;
+    Ok(out.into_inner())
+}
+
+/// Width and height of a reliability diagram, pixels.
+pub const RELIABILITY_SIZE: (u32, u32) = (760, 700);
+
+/// The reliability diagram of one marker group: the held-out drivers' coverage of the ellipse
+/// against its nominal level, 5% to 95% ([`crate::evaluate::RELIABILITY_LEVELS`]), one curve
+/// per phase, with the diagonal and the ±2-point band of issue 12's goal. PNG bytes.
+pub fn render_reliability_png(
+    e: &crate::Evaluation,
+    group: crate::Group,
+) -> Result<Vec<u8>, StudyError> {
+    use crate::evaluate::RELIABILITY_LEVELS;
+    ensure_font();
+    let (w, h) = RELIABILITY_SIZE;
+    let g = crate::Group::ALL
+        .iter()
+        .position(|x| *x == group)
+        .expect("a group of the table");
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let title = format!(
+            "Reliability — {}, preset {}, held-out drivers",
+            group.title(),
+            e.model.preset.as_str()
+        );
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FAMILY, 20))
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..100.0, 0.0..100.0)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("nominal level (%)")
+            .y_desc("test frames inside the region (%)")
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 17))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(plot_error)?;
+        let band = RGBColor(120, 200, 120).mix(0.25);
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                vec![
+                    (0.0, 2.0),
+                    (98.0, 100.0),
+                    (100.0, 100.0),
+                    (100.0, 98.0),
+                    (2.0, 0.0),
+                    (0.0, 0.0),
+                ],
+                band.filled(),
+            )))
+            .map_err(plot_error)?
+            .label("nominal ± 2 points")
+            .legend(move |(x, y)| {
+                Rectangle::new([(x - 10, y - 5), (x + 10, y + 5)], band.filled())
+            });
+        chart
+            .draw_series(LineSeries::new(
+                vec![(0.0, 0.0), (100.0, 100.0)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(plot_error)?;
+        let colors = [RGBColor(40, 90, 200), RGBColor(210, 70, 30)];
+        for (p, color) in e.phases.iter().zip(colors.iter().cycle()) {
+            let color = *color;
+            let points: Vec<(f64, f64)> = RELIABILITY_LEVELS
+                .iter()
+                .zip(&p.reliability[g])
+                .filter(|(_, c)| c.is_finite())
+                .map(|(l, c)| (100.0 * l, 100.0 * c))
+                .collect();
+            if points.is_empty() {
+                continue;
+            }
+            chart
+                .draw_series(LineSeries::new(points.clone(), color.stroke_width(3)))
+                .map_err(plot_error)?
+                .label(format!(
+                    "{} (95%: {:.1}%)",
+                    p.phase,
+                    100.0 * p.reliability[g][RELIABILITY_LEVELS.len() - 1]
+                ))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x - 10, y), (x + 10, y)], color.stroke_width(3))
+                });
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|&(x, y)| Circle::new((x, y), 3, color.filled())),
+                )
+                .map_err(plot_error)?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 15))
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| StudyError::Figure {
         message: "RGB buffer of the wrong size".to_owned(),
     })?;
     let mut out = std::io::Cursor::new(Vec::new());

@@ -347,10 +347,7 @@ impl ValidGazeModelParams {
         let kept: Vec<&Sample> = samples.iter().step_by(stride).copied().collect();
         let x: Vec<f64> = kept.iter().flat_map(|s| s.input).collect();
         let err = |source| StudyError::Gp {
-            context: format!(
-                "refitting a GP of the calibration on {} frames",
-                kept.len()
-            ),
+            context: format!("refitting a GP of the calibration on {} frames", kept.len()),
             source,
         };
         let fit = |gp: &GpModel, y: Vec<f64>, seed: u64| -> Result<GpModel, StudyError> {

@@ -459,6 +459,67 @@ mod tests {
     }
 
     #[test]
+    fn rotated_ellipses_hold_their_mass_and_integrate_right() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        // Samples of a correlated bivariate Gaussian (ρ = −0.8, σθ = 0.05, σφ = 0.02): the
+        // share inside the χ²₂ ellipse of level p is p within 4 binomial standard errors.
+        let (st, sp, rho) = (0.05, 0.02, -0.8);
+        let cov = [st * st, rho * st * sp, sp * sp];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 40_000;
+        let samples: Vec<(f64, f64)> = (0..n)
+            .map(|_| {
+                let (a, b): (f64, f64) = (
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                );
+                (
+                    0.3 + st * a,
+                    -0.1 + sp * (rho * a + (1.0 - rho * rho).sqrt() * b),
+                )
+            })
+            .collect();
+        for p in [0.5, 0.75, 0.95] {
+            let q = chi2_2dof_radius(p).unwrap().powi(2);
+            let e = ConfidenceRegion::from_covariance(p, 0.3, -0.1, cov, q);
+            let inside = samples.iter().filter(|(t, f)| e.contains(*t, *f)).count();
+            let share = inside as f64 / n as f64;
+            let se = (p * (1.0 - p) / n as f64).sqrt();
+            close("mass inside the rotated ellipse", share, p, 4.0 * se);
+        }
+        // Solid angle of a large rotated ellipse against a brute-force grid of ΔᵀΣ⁻¹Δ ≤ q
+        // (cos φ weights, 2000² cells), and the area factor on the moved chord.
+        let big = [0.3f64.powi(2), 0.6 * 0.3 * 0.2, 0.2f64.powi(2)];
+        let q = chi2_2dof_radius(0.95).unwrap().powi(2);
+        let e = ConfidenceRegion::from_covariance(0.95, 0.2, 0.4, big, q);
+        let det = big[0] * big[2] - big[1] * big[1];
+        let (m, h) = (2000, 1.5);
+        let mut grid = 0.0;
+        let mut weighted = 0.0;
+        let step = 2.0 * h / m as f64;
+        for i in 0..m {
+            let dp = -h + step * (i as f64 + 0.5);
+            for j in 0..m {
+                let dt = -h + step * (j as f64 + 0.5);
+                let s = (big[2] * dt * dt - 2.0 * big[1] * dt * dp + big[0] * dp * dp) / det;
+                if s <= q {
+                    let w = (0.4 + dp).cos() * step * step;
+                    grid += w;
+                    weighted += w * (1.0 + (0.2 + dt));
+                }
+            }
+        }
+        close("rotated ellipse Ω", e.solid_angle(), grid, 2e-3 * grid);
+        close(
+            "rotated ellipse weighted Ω",
+            e.solid_angle_with(|t, _| 1.0 + t),
+            weighted,
+            2e-3 * weighted,
+        );
+    }
+
+    #[test]
     fn containment_follows_the_definitions() {
         let d = GazeDistribution {
             theta: 0.1,

@@ -232,6 +232,7 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
                 "train_frames_evaluated": f.n_train_evaluated,
                 "train_sample_se": se,
                 "test_frames": f.n_test,
+                "calibration_drivers": f.calibration_drivers,
                 "gp": { "theta": f.theta, "phi": f.phi },
                 "train": split(&f.train),
                 "test": split(&f.test),
@@ -247,6 +248,7 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
             json!({
                 "marker": m.marker,
                 "name": m.name,
+                "table_group": m.group.map(|g| g.as_str()),
                 "test_frames": m.n_test,
                 "test": { "ci50": json_number(m.test_coverage[0]), "ci75": json_number(m.test_coverage[1]), "ci95": json_number(m.test_coverage[2]) },
                 "train": { "ci50": json_number(m.train_coverage[0]), "ci75": json_number(m.train_coverage[1]), "ci95": json_number(m.train_coverage[2]) },
@@ -259,7 +261,21 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
         .zip(&p.train_sample_se)
         .map(|(g, row)| (g.as_str().to_owned(), levels_value(row)))
         .collect();
+    let reliability: Map<String, Value> = Group::ALL
+        .iter()
+        .zip(&p.reliability)
+        .map(|(g, row)| {
+            (
+                g.as_str().to_owned(),
+                Value::Array(row.iter().map(|c| json_number(*c)).collect()),
+            )
+        })
+        .collect();
     json!({
+        "reliability": {
+            "levels": crate::evaluate::RELIABILITY_LEVELS,
+            "test_coverage": reliability,
+        },
         "train_sample": {
             "train_frames_evaluated": p.train_frames_evaluated[0],
             "train_frames": p.train_frames_evaluated[1],
@@ -288,6 +304,7 @@ pub fn report_json(e: &Evaluation) -> String {
         "model": e.model,
         "region": e.region.as_str(),
         "train_sample": e.train_sample,
+        "table_groups": e.table_groups.source,
         "table1": table1_value(e),
         "phases": phases,
     });
@@ -359,6 +376,38 @@ pub fn table1_terminal(e: &Evaluation) -> String {
                 }
             }
             s.push('\n');
+        }
+    }
+    s
+}
+
+/// Table I's test entries of several evaluations side by side (one row block per phase and
+/// level, one row per evaluation), with the mean 95% solid angle and the test NLPD: the
+/// comparison of presets and variants.
+pub fn table1_side_by_side(evaluations: &[(&str, &Evaluation)]) -> String {
+    let mut s = String::from(
+        "| phase | level | variant | All | Left WS | Right WS | Outside WS | 95% region (% of sphere) | NLPD |\n|---|---|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let Some((_, first)) = evaluations.first() else {
+        return s;
+    };
+    for (k, p) in first.phases.iter().enumerate() {
+        for (l, name) in LEVEL_NAMES.iter().enumerate() {
+            for (label, e) in evaluations {
+                let Some(q) = e.phases.get(k).filter(|q| q.phase == p.phase) else {
+                    continue;
+                };
+                let _ = write!(s, "| {} | {name} | {label} |", p.phase);
+                for g in 0..4 {
+                    let _ = write!(s, " {} |", percent(q.table[g][1][l]));
+                }
+                let _ = writeln!(
+                    s,
+                    " {:.2}% | {:.3} |",
+                    100.0 * q.solid_angle_95_share,
+                    q.nlpd[1]
+                );
+            }
         }
     }
     s
