@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # The confidence-region variants of issue 12 on the default study (seed 2017) and a second seed
 # (2018), held-out drivers, both phases: `full` (homoscedastic, independent angles), and the
-# `calibrated` preset with and without its parts (conformal quantiles, per-zone correlation,
-# Mondrian zones). Prints, per seed, Table I's test entries of every variant side by side with
+# `calibrated` preset with and without its parts (the rows of docs/model.md's comparison). Prints, per seed, Table I's test entries of every variant side by side with
 # the mean 95% region and the test NLPD (from each report.json), and the wall time of each
 # evaluation. Release build; seeded (study seed, model seed 0).
 #
@@ -19,10 +18,11 @@ mkdir -p "$out"
 now() { date +%s.%N; }
 variants=(
   "full|--preset full"
-  "correlated|--preset calibrated --no-conformal"
-  "conformal, pooled|--preset calibrated --no-correlation --calibration-zones pooled"
-  "conformal, zones|--preset calibrated --no-correlation"
-  "calibrated (conformal, zones, correlated)|--preset calibrated"
+  "calibrated, predicted group, leave one driver out|--preset calibrated --calibration-zones predicted-group --calibration-folds 0 --calibration-scores 600"
+  "calibrated (default)|--preset calibrated"
+  "calibrated, inner fits on every frame|--preset calibrated --calibration-frames 100000"
+  "calibrated, no correlation|--preset calibrated --no-correlation"
+  "calibrated, no conformal|--preset calibrated --no-conformal"
 )
 for seed in ${SEEDS:-2017 2018}; do
   "$GAZEMAP" simulate --seed "$seed" --out "$out/sim$seed" > /dev/null

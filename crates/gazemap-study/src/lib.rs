@@ -14,7 +14,7 @@
 //! - [`normalize`]: Eq. 1 per driver and phase, with the statistics' frame selection and the
 //!   marker mapping as explicit options ([`NormalizationOptions`]).
 //!
-//! - [`model`]: the gaze model — [`GazeModelParams`] (presets `paper` and `full`) →
+//! - [`model`]: the gaze model — [`GazeModelParams`] (presets `paper`, `full`, `calibrated`) →
 //!   `check()` → `fit` → [`GazeModel`] (a θ/φ GP pair per phase), predicting a
 //!   [`GazeDistribution`] per frame; [`region`]: its confidence regions (the joint χ² ellipse,
 //!   per-axis intervals) and their solid angle.

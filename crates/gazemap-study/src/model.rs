@@ -10,12 +10,14 @@
 //! | --- | --- | --- | --- |
 //! | [`Preset::Paper`] | exact GP on a seeded random subset of at most 2000 frames (MATLAB `fitrgp`'s default `FitMethod = 'sd'`, `ActiveSetSize = 2000`, `ActiveSetMethod = 'random'` for n > 2000), plug-in β, linear basis, isotropic SE | maximum likelihood on the subset | faithful to the paper and `fitrgp` |
 //! | [`Preset::Full`] | every training frame, sparse (VFE by default, FITC as an option) with `inducing` k-means++ inducing points | VFE bound maximized on an even thinning to `search_frames` frames, then the posterior on all frames with those hyperparameters | all the data at a cost that fits the evaluation's budget; chosen by evaluation (`docs/model.md`) |
+//! | [`Preset::Calibrated`] | `Full`'s GPs, then [`crate::conformal::calibrate`] on the training drivers (stored in [`PhaseModel::calibration`]) | as `Full`; the calibration's inner fits reuse them | regions calibrated per predicted zone, correlated angles (`docs/model.md`) |
 //!
 //! # Parameters
 //!
 //! | name | default | range | purpose |
 //! | --- | --- | --- | --- |
-//! | `preset` | `Full` | `Paper`, `Full` | the GP method (above) |
+//! | `preset` | `Full` | `Paper`, `Full`, `Calibrated` | the GP method (above) |
+//! | `calibration` | [`crate::conformal::CalibrationOptions::default`] | see there | `Calibrated`: the calibration |
 //! | `normalization` | [`NormalizationOptions::paper`] | see [`crate::normalize`] | Eq. 1 frames and marker mapping |
 //! | `seed` | 0 | any | subsets, k-means++ |
 //! | `subset_size` | 2000 | ≥ 10 | `Paper`: frames of the exact GP |

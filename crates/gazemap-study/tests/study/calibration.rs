@@ -160,7 +160,7 @@ fn the_calibration_travels_in_the_model_file_and_reaches_predict() {
 fn renumbered(markers: &MarkerSet, declare: bool) -> MarkerSet {
     MarkerSet::new(markers.iter().map(|m| Marker {
         id: 122 - m.id,
-        table_group: declare.then(|| match m.id {
+        table_group: declare.then_some(match m.id {
             1 | 2 | 5 | 6 | 10 | 11 => TableGroup::LeftWindshield,
             3 | 4 | 7 | 8 | 9 | 12 | 13 => TableGroup::RightWindshield,
             _ => TableGroup::OutsideWindshield,
