@@ -17,6 +17,7 @@ use gazemap_formats::{
     write_text_atomic,
 };
 use gazemap_study::driver_state::{states_from_json, states_to_json};
+use gazemap_study::conformal::{CalibrationOptions, ZoneRule};
 use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames, group_stats};
 use gazemap_study::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization};
@@ -38,6 +39,20 @@ pub enum PresetArg {
     Paper,
     /// All frames, sparse GP (VFE by default): the evaluated default.
     Full,
+    /// `full`'s GPs, then conformal calibration per predicted zone with correlated angles
+    /// (rotated ellipses), by leave-one-driver-out over the training drivers; the calibration
+    /// travels in the model file.
+    Calibrated,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ZonesArg {
+    /// The Table I group of the marker nearest to the predicted gaze.
+    PredictedGroup,
+    /// The marker nearest to the predicted gaze.
+    PredictedMarker,
+    /// One zone for every frame.
+    Pooled,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -108,6 +123,7 @@ impl From<PresetArg> for Preset {
         match p {
             PresetArg::Paper => Preset::Paper,
             PresetArg::Full => Preset::Full,
+            PresetArg::Calibrated => Preset::Calibrated,
         }
     }
 }
@@ -201,6 +217,24 @@ pub struct ModelArgs {
     /// Seed of subsets and k-means++.
     #[arg(long, value_name = "N", default_value_t = GazeModelParams::new(Preset::Full).seed)]
     pub model_seed: u64,
+    /// --preset calibrated: the zones calibrated separately (Mondrian groups).
+    #[arg(long, value_enum, default_value = "predicted-marker")]
+    pub calibration_zones: ZonesArg,
+    /// --preset calibrated: no per-zone correlation of θ and φ (axis-aligned ellipses).
+    #[arg(long)]
+    pub no_correlation: bool,
+    /// --preset calibrated: no conformal quantiles (the χ² radii of the per-zone shape).
+    #[arg(long)]
+    pub no_conformal: bool,
+    /// --preset calibrated: leave-one-driver-out (0) or K folds of training drivers.
+    #[arg(long, value_name = "K", default_value_t = CalibrationOptions::default().driver_folds)]
+    pub calibration_folds: usize,
+    /// --preset calibrated: frames of each inner fit (an even thinning).
+    #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().inner_frames)]
+    pub calibration_frames: usize,
+    /// --preset calibrated: held-out scores per training driver (a seeded sample).
+    #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().scores_per_driver)]
+    pub calibration_scores: usize,
 }
 
 impl ModelArgs {
@@ -218,6 +252,18 @@ impl ModelArgs {
             .subset_size(self.subset)
             .seed(self.model_seed)
             .pose_normalization(self.pose_normalization.into())
+            .calibration(CalibrationOptions {
+                zones: match self.calibration_zones {
+                    ZonesArg::PredictedGroup => ZoneRule::PredictedGroup,
+                    ZonesArg::PredictedMarker => ZoneRule::PredictedMarker,
+                    ZonesArg::Pooled => ZoneRule::Pooled,
+                },
+                correlation: !self.no_correlation,
+                conformal: !self.no_conformal,
+                inner_frames: self.calibration_frames,
+                scores_per_driver: self.calibration_scores,
+                driver_folds: self.calibration_folds,
+            })
             .check()
             .map_err(|e| UsageError(e.to_string()).into())
     }
@@ -230,7 +276,8 @@ impl ModelArgs {
 /// both phases (docs/model.md), prints Table I and writes, in DIR: data/ (frames.csv,
 /// markers.json, study.toml: the simulated recording, to re-run `gazemap evaluate` on),
 /// table1.md, table1.csv, table1.json, report.json (extra metrics, per marker, per fold),
-/// report.md, and fig5_parked.png, fig5_driving.png (Fig. 5 of one fold).
+/// report.md, fig5_parked.png, fig5_driving.png (Fig. 5 of one fold) and reliability_<group>.png
+/// (coverage against nominal level, 5–95%, per marker group of Table I).
 ///
 /// --quick runs a small study (4 drivers, 2 looks per marker) and a smaller model in a few
 /// seconds, to check that everything works.
@@ -280,7 +327,12 @@ pub struct DemoArgs {
 /// Writes, in DIR: table1.md, table1.csv, table1.json (Table I: coverage of the 50/75/95%
 /// regions, train and test, all markers and the paper's three groups, mean over folds),
 /// report.json (solid angle of the 95% region, angular error, NLPD, per marker, per fold),
-/// report.md and fig5_<phase>.png.
+/// report.md, fig5_<phase>.png and reliability_<group>.png (coverage against nominal level,
+/// 5–95%, per marker group). The groups of Table I come from the markers file's `table_group`
+/// keys (the paper's ids for a paper-numbered car without them; docs/model.md).
+///
+/// --preset calibrated adds a conformal calibration per predicted zone, with correlated
+/// angles, from the training drivers alone (leave one training driver out inside each fold).
 ///
 /// Every driver needs labelled frames (a `target` column naming a marker of the markers
 /// file) in every evaluated phase, and each phase needs at least 2 drivers.
@@ -565,6 +617,13 @@ fn evaluate_and_write(
         gazemap_formats::write_bytes_atomic(&path, &png)?;
         written.push(path);
     }
+    // Reliability diagrams, one per marker group of Table I (held-out drivers, both phases).
+    for g in gazemap_study::Group::ALL {
+        let png = figure::render_reliability_png(&evaluation, g)?;
+        let path = out.join(format!("reliability_{}.png", g.as_str()));
+        gazemap_formats::write_bytes_atomic(&path, &png)?;
+        written.push(path);
+    }
     bar.finish_and_clear();
     Ok((evaluation, written))
 }
@@ -636,6 +695,7 @@ pub fn demo(args: &DemoArgs) -> anyhow::Result<ExitCode> {
         model.inducing = model.inducing.min(48);
         model.search_frames = model.search_frames.min(1500);
         model.subset = model.subset.min(1000);
+        model.calibration_frames = model.calibration_frames.min(1500);
     }
     let params = model.params()?;
     let mut config = if args.quick {

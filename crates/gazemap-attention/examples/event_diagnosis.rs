@@ -3,7 +3,8 @@
 //! owl/lizard, eyes only) and what the smoother decoded over the same frames (share of frames
 //! decoded as the forward road, mean posterior of the road), and the detected events.
 //!
-//! `cargo run --release -p gazemap-attention --example event_diagnosis [DRIVERS] [SECONDS]`
+//! `cargo run --release -p gazemap-attention --example event_diagnosis [DRIVERS] [SECONDS] [NORMALIZATION]`
+//! (NORMALIZATION: a pose normalization's name, e.g. `road_anchored`; default `eq1`).
 
 use gazemap_attention::drives::evaluate_drives;
 use gazemap_attention::{AttentionParams, ZoneSet, decode_labels};
@@ -13,6 +14,15 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let drivers: u32 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
     let seconds: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(300.0);
+    let normalization = args
+        .get(3)
+        .map(|name| {
+            *gazemap_study::PoseNormalization::ALL
+                .iter()
+                .find(|m| m.as_str() == name)
+                .expect("a pose normalization's name")
+        })
+        .unwrap_or_default();
     let mut config = Config::default();
     config.drive.duration_s = seconds;
     let study = simulate(&config).expect("the default study simulates");
@@ -21,6 +31,7 @@ fn main() {
     let model = GazeModelParams::new(Preset::Full)
         .inducing(32)
         .search_frames(1000)
+        .pose_normalization(normalization)
         .check()
         .expect("valid model parameters");
     let params = AttentionParams {

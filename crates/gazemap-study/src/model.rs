@@ -10,12 +10,14 @@
 //! | --- | --- | --- | --- |
 //! | [`Preset::Paper`] | exact GP on a seeded random subset of at most 2000 frames (MATLAB `fitrgp`'s default `FitMethod = 'sd'`, `ActiveSetSize = 2000`, `ActiveSetMethod = 'random'` for n > 2000), plug-in β, linear basis, isotropic SE | maximum likelihood on the subset | faithful to the paper and `fitrgp` |
 //! | [`Preset::Full`] | every training frame, sparse (VFE by default, FITC as an option) with `inducing` k-means++ inducing points | VFE bound maximized on an even thinning to `search_frames` frames, then the posterior on all frames with those hyperparameters | all the data at a cost that fits the evaluation's budget; chosen by evaluation (`docs/model.md`) |
+//! | [`Preset::Calibrated`] | `Full`'s GPs, then [`crate::conformal::calibrate`] on the training drivers (stored in [`PhaseModel::calibration`]) | as `Full`; the calibration's inner fits reuse them | regions calibrated per predicted zone, correlated angles (`docs/model.md`) |
 //!
 //! # Parameters
 //!
 //! | name | default | range | purpose |
 //! | --- | --- | --- | --- |
-//! | `preset` | `Full` | `Paper`, `Full` | the GP method (above) |
+//! | `preset` | `Full` | `Paper`, `Full`, `Calibrated` | the GP method (above) |
+//! | `calibration` | [`crate::conformal::CalibrationOptions::default`] | see there | `Calibrated`: the calibration |
 //! | `normalization` | [`NormalizationOptions::paper`] | see [`crate::normalize`] | Eq. 1 frames and marker mapping |
 //! | `seed` | 0 | any | subsets, k-means++ |
 //! | `subset_size` | 2000 | ≥ 10 | `Paper`: frames of the exact GP |
@@ -48,6 +50,10 @@ pub enum Preset {
     Paper,
     /// All frames, sparse GP.
     Full,
+    /// `Full`'s GPs, then a conformal calibration (`crate::conformal`): per predicted zone, the
+    /// standardized residuals' 2×2 covariance (rotated ellipses) and the conformal quantiles of
+    /// the squared Mahalanobis scores, from leave-one-driver-out over the training drivers.
+    Calibrated,
 }
 
 impl Preset {
@@ -56,6 +62,7 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Full => "full",
+            Preset::Calibrated => "calibrated",
         }
     }
 }
@@ -92,6 +99,9 @@ pub struct GazeModelParams {
     /// file's own `pose_normalization` field, not among these options.
     #[serde(skip)]
     pub pose_normalization: PoseNormalization,
+    /// `Calibrated`: the conformal calibration (absent in older files: the defaults).
+    #[serde(default)]
+    pub calibration: crate::conformal::CalibrationOptions,
 }
 
 impl Default for GazeModelParams {
@@ -112,11 +122,17 @@ impl GazeModelParams {
             inducing: 128,
             search_frames: 6000,
             pose_normalization: PoseNormalization::Eq1,
+            calibration: crate::conformal::CalibrationOptions::default(),
         }
     }
     /// Location and scale of the normalization ([`PoseNormalization`]).
     pub fn pose_normalization(mut self, m: PoseNormalization) -> Self {
         self.pose_normalization = m;
+        self
+    }
+    /// Options of the conformal calibration of `Calibrated`.
+    pub fn calibration(mut self, c: crate::conformal::CalibrationOptions) -> Self {
+        self.calibration = c;
         self
     }
     /// Normalization options.
@@ -170,6 +186,7 @@ impl GazeModelParams {
                 "must be at least 100",
             ));
         }
+        self.calibration.check()?;
         Ok(ValidGazeModelParams(self))
     }
 }
@@ -210,6 +227,8 @@ pub struct PhaseModel {
     pub drivers: Vec<String>,
     /// Number of training frames.
     pub frames: usize,
+    /// The conformal calibration (`Calibrated` only), computed from the training drivers.
+    pub calibration: Option<crate::conformal::Calibration>,
 }
 
 impl ValidGazeModelParams {
@@ -231,7 +250,7 @@ impl ValidGazeModelParams {
                 .method(Method::SubsetOfData)
                 .subset_size(p.subset_size)
                 .active_set(ActiveSet::Random),
-            Preset::Full => base
+            Preset::Full | Preset::Calibrated => base
                 .method(match p.sparse {
                     SparseMethod::Vfe => Method::Vfe,
                     SparseMethod::Fitc => Method::Fitc,
@@ -324,7 +343,47 @@ impl ValidGazeModelParams {
             search: [theta_search, phi_search],
             drivers,
             frames: samples.len(),
+            calibration: None,
         })
+    }
+
+    /// The θ and φ GPs of `samples` at the hyperparameters of `like` (no search): the inner
+    /// fits of the conformal calibration. Every frame when there are at most `max_frames`,
+    /// else an even thinning to `max_frames`.
+    pub(crate) fn refit_fixed(
+        &self,
+        like: &PhaseModel,
+        samples: &[&Sample],
+        max_frames: usize,
+    ) -> Result<(GpModel, GpModel), StudyError> {
+        let stride = samples.len().div_ceil(max_frames.max(1)).max(1);
+        let kept: Vec<&Sample> = samples.iter().step_by(stride).copied().collect();
+        let x: Vec<f64> = kept.iter().flat_map(|s| s.input).collect();
+        let err = |source| StudyError::Gp {
+            context: format!("refitting a GP of the calibration on {} frames", kept.len()),
+            source,
+        };
+        let fit = |gp: &GpModel, y: Vec<f64>, seed: u64| -> Result<GpModel, StudyError> {
+            let data = gazemap_gp::TrainingData::from_rows(x.clone(), 6, y).map_err(err)?;
+            self.gp_params(kept.len(), seed)
+                .fixed(gp.hyperparameters().clone())
+                .check()
+                .map_err(err)?
+                .fit_observed(&data, &mut |_: &gazemap_gp::FitEvent| {})
+                .map_err(err)
+        };
+        let seed = self.0.seed;
+        let theta = fit(
+            &like.theta,
+            kept.iter().map(|s| s.target.theta).collect(),
+            seed,
+        )?;
+        let phi = fit(
+            &like.phi,
+            kept.iter().map(|s| s.target.phi).collect(),
+            seed.wrapping_add(1),
+        )?;
+        Ok((theta, phi))
     }
 
     /// Fits a model for every phase of `records`: the normalization of each driver and phase
@@ -354,7 +413,18 @@ impl ValidGazeModelParams {
             if of_phase.is_empty() {
                 continue;
             }
-            let m = self.fit_phase(&of_phase, &mut |a, e| observer(phase, a, e))?;
+            let mut m = self.fit_phase(&of_phase, &mut |a, e| observer(phase, a, e))?;
+            if self.0.preset == Preset::Calibrated {
+                let groups = crate::evaluate::TableGroups::from_markers(markers);
+                m.calibration = Some(crate::conformal::calibrate(
+                    self,
+                    &m,
+                    &of_phase,
+                    &normalizer,
+                    markers,
+                    &groups,
+                )?);
+            }
             phases.insert(phase, m);
         }
         if phases.is_empty() {
@@ -420,6 +490,8 @@ struct PhaseHeader {
     search: [FitReport; 2],
     theta_bytes: usize,
     phi_bytes: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    calibration: Option<crate::conformal::Calibration>,
 }
 
 impl GazeModel {
@@ -480,6 +552,7 @@ impl GazeModel {
                     search: m.search.clone(),
                     theta_bytes: t.len(),
                     phi_bytes: p.len(),
+                    calibration: m.calibration.clone(),
                 };
                 bodies.extend(t);
                 bodies.extend(p);
@@ -571,6 +644,7 @@ impl GazeModel {
                     search: h.search,
                     drivers: h.drivers,
                     frames: h.frames,
+                    calibration: h.calibration,
                 },
             );
         }
