@@ -197,7 +197,7 @@ impl ExactProblem<'_> {
     }
 
     /// aⱼ = αᵀ∂Cα and bⱼ = tr(P ∂C) for η and ln λ.
-    fn gradient_terms<K: Kernel>(
+    pub(crate) fn gradient_terms<K: Kernel>(
         &self,
         kernel: &K,
         lambda: f64,
@@ -209,7 +209,9 @@ impl ExactProblem<'_> {
         let n = self.x.len();
         let p = self.p;
         let par = linalg::par();
-        let mut pm = linalg::inverse_from_factor(l, n, par);
+        // Only the lower triangle of P is read below (the contraction runs down each column
+        // from the diagonal), so the inverse is not symmetrized.
+        let mut pm = linalg::inverse_lower_from_factor(l, n, par);
         if self.beta_mode == BetaMode::Marginal && p > 0 {
             // P = C⁻¹ − T Tᵀ with T = L⁻ᵀ G L_A⁻ᵀ (n×p).
             let mut t = g.to_vec();

@@ -79,6 +79,28 @@ impl Likelihood for ExactProblem<'_> {
         let f = core.factors.take();
         Ok((core, f))
     }
+    /// The factorization only (Cholesky, GLS, q): the gradient's inverse waits for
+    /// [`Likelihood::complete_gradient`], and the factors serve as the final ones.
+    fn evaluate_value(
+        &self,
+        kernel: &AnyKernel,
+        lambda: f64,
+    ) -> Result<(CoreEval, Option<ExactFactors>)> {
+        self.evaluate(kernel, lambda, false, true)
+    }
+    fn complete_gradient(
+        &self,
+        kernel: &AnyKernel,
+        lambda: f64,
+        core: &mut CoreEval,
+        factors: Option<&ExactFactors>,
+    ) -> Result<()> {
+        let f = factors.expect("the exact value stage keeps its factors");
+        let (a, b) = self.gradient_terms(kernel, lambda, &f.l, &f.alpha, &f.g, &f.l_a);
+        core.grad_a = a;
+        core.grad_b = b;
+        Ok(())
+    }
 }
 
 /// The exact problem of `data`: its design `h` (n×p, from [`TrainingData::design`]) and the

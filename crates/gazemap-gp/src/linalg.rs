@@ -161,13 +161,14 @@ pub(crate) fn solve_lower_t(l: &[f64], n: usize, b: &mut [f64], k: usize, par: P
     );
 }
 
-/// (LLᵀ)⁻¹ from the factor L; the full symmetric matrix is returned.
-pub(crate) fn inverse_from_factor(l: &[f64], n: usize, par: Par) -> Vec<f64> {
+/// The lower triangle (diagonal included) of (LLᵀ)⁻¹ from the factor L; the strict upper
+/// triangle is zero. For callers that read only the lower triangle (the exact gradient's trace
+/// terms), it saves the strided copy into the upper triangle a full inverse needs.
+pub(crate) fn inverse_lower_from_factor(l: &[f64], n: usize, par: Par) -> Vec<f64> {
     let mut out = vec![0.0; n * n];
     let mut buf = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
     let stack = MemStack::new(&mut buf);
     llt::inverse::inverse(view_mut(&mut out, n, n), view(l, n, n), par, stack);
-    symmetrize_from_lower(&mut out, n);
     out
 }
 
@@ -185,15 +186,6 @@ pub(crate) fn inverse_from_factor_mat(l: MatRef<'_, f64>, par: Par) -> Mat<f64> 
         }
     }
     out
-}
-
-/// Copies the lower triangle to the upper triangle.
-pub(crate) fn symmetrize_from_lower(a: &mut [f64], n: usize) {
-    for j in 0..n {
-        for i in j + 1..n {
-            a[i * n + j] = a[j * n + i];
-        }
-    }
 }
 
 /// Zeroes the strict upper triangle (so a factor can be stored or multiplied as a full matrix).
@@ -278,11 +270,17 @@ mod tests {
     }
 
     #[test]
-    fn inverse_from_factor_is_inverse() {
+    fn inverse_lower_from_factor_is_the_inverse_s_lower_triangle() {
         let a0 = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
         let mut l = a0;
         cholesky_in_place(&mut l, 3, Par::Seq).unwrap();
-        let inv = inverse_from_factor(&l, 3, Par::Seq);
+        let mut inv = inverse_lower_from_factor(&l, 3, Par::Seq);
+        for j in 0..3 {
+            for i in 0..j {
+                assert_eq!(inv[j * 3 + i], 0.0, "strict upper triangle ({i},{j})");
+                inv[j * 3 + i] = inv[i * 3 + j];
+            }
+        }
         for i in 0..3 {
             for j in 0..3 {
                 let v: f64 = (0..3).map(|k| a0[k * 3 + i] * inv[j * 3 + k]).sum();

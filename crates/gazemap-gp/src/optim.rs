@@ -102,8 +102,61 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// `history` seeds the curvature pairs (s, y) (e.g. from a search on a related objective), so
 /// that the first step is already a quasi-Newton step. `on_iter(iteration, f, pg_norm)` is
 /// called after each accepted step.
+#[cfg(test)]
 pub(crate) fn minimize(
-    mut f: impl FnMut(&[f64]) -> Result<(f64, Vec<f64>)>,
+    f: impl FnMut(&[f64]) -> Result<(f64, Vec<f64>)>,
+    x0: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    opts: &OptimOptions,
+    history: &[(Vec<f64>, Vec<f64>)],
+    on_iter: impl FnMut(usize, f64, f64),
+) -> Result<OptimResult> {
+    minimize_objective(
+        &mut Joint { f, g: None },
+        x0,
+        lo,
+        hi,
+        opts,
+        history,
+        on_iter,
+    )
+}
+
+/// An objective whose gradient can be asked for after its value: the Armijo line search needs
+/// the gradient only at the point it accepts, so an objective whose gradient costs more than
+/// its value (the exact GP's: an inverse after the Cholesky factor) skips it at rejected trials.
+pub(crate) trait Objective {
+    /// The value at `x` (it becomes the point [`Objective::gradient`] refers to).
+    fn value(&mut self, x: &[f64]) -> Result<f64>;
+    /// The gradient at the point of the last [`Objective::value`] call.
+    fn gradient(&mut self) -> Result<Vec<f64>>;
+}
+
+/// A closure returning value and gradient together, as an [`Objective`].
+#[cfg(test)]
+struct Joint<F> {
+    f: F,
+    g: Option<Vec<f64>>,
+}
+
+#[cfg(test)]
+impl<F: FnMut(&[f64]) -> Result<(f64, Vec<f64>)>> Objective for Joint<F> {
+    fn value(&mut self, x: &[f64]) -> Result<f64> {
+        let (v, g) = (self.f)(x)?;
+        self.g = Some(g);
+        Ok(v)
+    }
+    fn gradient(&mut self) -> Result<Vec<f64>> {
+        Ok(self.g.take().expect("gradient asked for after a value"))
+    }
+}
+
+/// [`minimize`] over an [`Objective`]: the gradient is computed at the start and at accepted
+/// points only (a trial whose gradient fails or is not finite is shortened, as one whose value
+/// is).
+pub(crate) fn minimize_objective(
+    f: &mut impl Objective,
     x0: &[f64],
     lo: &[f64],
     hi: &[f64],
@@ -114,7 +167,8 @@ pub(crate) fn minimize(
     let n = x0.len();
     let mut x = x0.to_vec();
     project(&mut x, lo, hi);
-    let (mut fx, mut g) = f(&x)?;
+    let mut fx = f.value(&x)?;
+    let mut g = f.gradient()?;
     let mut evaluations = 1;
     if !fx.is_finite() {
         return Err(GpError::NonFiniteObjective { theta: x });
@@ -214,11 +268,19 @@ pub(crate) fn minimize(
                 break;
             }
             evaluations += 1;
-            match f(&xt) {
-                Ok((ft, gt)) if ft.is_finite() && gt.iter().all(|v| v.is_finite()) => {
+            match f.value(&xt) {
+                Ok(ft) if ft.is_finite() => {
                     if ft <= fx + 1e-4 * decrease {
-                        accepted = Some((xt, ft, gt, step));
-                        break;
+                        match f.gradient() {
+                            Ok(gt) if gt.iter().all(|v| v.is_finite()) => {
+                                accepted = Some((xt, ft, gt, step));
+                                break;
+                            }
+                            _ => {
+                                t *= 0.1;
+                                continue;
+                            }
+                        }
                     }
                     // Minimizer of the quadratic through f(0), f'(0) and f(t), kept in
                     // [0.1t, 0.5t] (safeguarded backtracking, Nocedal & Wright §3.5).

@@ -10,8 +10,6 @@
 //! unconstrained optimum in s; when s* or σn = √(λs*) ends outside its bounds, a short
 //! unprofiled search (σf, ℓ, σn) continues from the clamped point so that the bounds hold.
 
-use std::cell::RefCell;
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -39,6 +37,30 @@ pub(crate) trait Likelihood {
         grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<Self::Factors>)>;
+    /// The value stage of a search evaluation: the likelihood pieces and what
+    /// [`Likelihood::complete_gradient`] needs to add the gradient (the search asks for it only
+    /// at the points its line search accepts). The default evaluates value and gradient at once
+    /// and keeps no factors.
+    fn evaluate_value(
+        &self,
+        kernel: &AnyKernel,
+        lambda: f64,
+    ) -> Result<(CoreEval, Option<Self::Factors>)> {
+        self.evaluate(kernel, lambda, true, false)
+    }
+    /// Adds the gradient contractions to `core`, an evaluation by
+    /// [`Likelihood::evaluate_value`] at the same (kernel, λ) with its `factors` (default:
+    /// nothing to add). When `evaluate_value` returns factors, they are the predictor's factors
+    /// at that point, so the search's best evaluation also serves as the final one.
+    fn complete_gradient(
+        &self,
+        _kernel: &AnyKernel,
+        _lambda: f64,
+        _core: &mut CoreEval,
+        _factors: Option<&Self::Factors>,
+    ) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// The result of [`fit_likelihood`]: hyperparameters, their kernel, the finished report and
@@ -62,42 +84,50 @@ pub(crate) fn fit_likelihood<P: Likelihood>(
     subset: Option<&P>,
     observer: &mut dyn FitObserver,
 ) -> Result<Fitted<P::Factors>> {
-    let eval =
-        |k: &AnyKernel, lam: f64, grad: bool| problem.evaluate(k, lam, grad, false).map(|r| r.0);
-    let sub_eval = |k: &AnyKernel, lam: f64, grad: bool| {
-        subset
-            .expect("only called with a subset")
-            .evaluate(k, lam, grad, false)
-            .map(|r| r.0)
-    };
-    let warm = subset.map(|s| (&sub_eval as &Evaluator<'_>, s.points()));
     let Chosen {
         hyper,
         mut report,
         bounds,
         core: searched,
-    } = choose_hyperparameters(params, data, &eval, warm, observer)?;
-    observer.on_event(&FitEvent::Stage("final factorization"));
+        factors: searched_factors,
+    } = choose_hyperparameters(params, data, problem, subset, observer)?;
     let kernel = make_kernel(params, &hyper, data.dim())?;
-    let s = hyper.sigma_f * hyper.sigma_f;
-    let lambda = hyper.sigma_n * hyper.sigma_n / s;
-    // The gradient at the optimum is known from the search; only the factors are new.
-    let (core, factors) = problem.evaluate(&kernel, lambda, searched.is_none(), true)?;
-    finish_report(
-        &mut report,
-        searched.as_ref().unwrap_or(&core),
-        &hyper,
-        bounds.as_ref(),
-    );
+    let (core, factors) = match (searched, searched_factors) {
+        // The search's best evaluation kept its factors (exact likelihoods): they are the
+        // final ones, at the optimum's (ℓ, λ) as the search held them.
+        (Some(core), Some(factors)) => {
+            observer.on_event(&FitEvent::Stage(FACTORS_FROM_SEARCH));
+            finish_report(&mut report, &core, &hyper, bounds.as_ref());
+            (core, factors)
+        }
+        (searched, _) => {
+            observer.on_event(&FitEvent::Stage("final factorization"));
+            let s = hyper.sigma_f * hyper.sigma_f;
+            let lambda = hyper.sigma_n * hyper.sigma_n / s;
+            // The gradient at the optimum is known from the search; only the factors are new.
+            let (core, factors) = problem.evaluate(&kernel, lambda, searched.is_none(), true)?;
+            finish_report(
+                &mut report,
+                searched.as_ref().unwrap_or(&core),
+                &hyper,
+                bounds.as_ref(),
+            );
+            (core, factors.expect("factors were requested"))
+        }
+    };
     report.jitter = core.jitter;
     Ok(Fitted {
         hyper,
         kernel,
         report,
         core,
-        factors: factors.expect("factors were requested"),
+        factors,
     })
 }
+
+/// The stage reported when the search's best evaluation supplies the final factors (exact
+/// likelihoods), instead of "final factorization".
+pub(crate) const FACTORS_FROM_SEARCH: &str = "final factors from the search";
 
 /// Noise-to-signal ratio below which duplicate training points are an error for fixed
 /// hyperparameters (the covariance is singular up to jitter).
@@ -159,10 +189,6 @@ impl LogBounds {
     }
 }
 
-/// The likelihood evaluator of one method: (kernel, λ, with gradient?) → pieces. The pieces
-/// hold the gradient for every s = σf² (see [`CoreEval::grad_c_at`]).
-type Evaluator<'a> = dyn Fn(&AnyKernel, f64, bool) -> Result<CoreEval> + 'a;
-
 /// Full (σf, ℓ, σn) value and gradient of L from the pieces at s = σf².
 pub(crate) fn full_value_grad(core: &CoreEval, s: f64) -> (f64, Vec<f64>) {
     let gc = core.grad_c_at(s);
@@ -176,34 +202,117 @@ pub(crate) fn full_value_grad(core: &CoreEval, s: f64) -> (f64, Vec<f64>) {
 }
 
 /// The result of a search: the hyperparameters, the report (without final LML / jitter, filled
-/// in by the caller) and the evaluation at the optimum (with its gradient, without factors), so
-/// that the caller does not evaluate the optimum again.
-struct Optimum {
+/// in by the caller) and the evaluation at the optimum (with its gradient, and the factors the
+/// likelihood kept), so that the caller does not evaluate the optimum again.
+struct Optimum<F> {
     pub hyper: Hyperparameters,
     pub report: FitReport,
     pub core: Option<CoreEval>,
+    pub factors: Option<F>,
     /// The best run's final L-BFGS correction pairs (s, y) in its search variables.
     pub history: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
-/// The best evaluation seen so far by one search, keyed by its search vector.
-struct Best {
+/// The best evaluation seen so far by one search (with its gradient), keyed by its search
+/// vector.
+struct Best<F> {
     u: Vec<f64>,
     f: f64,
     core: CoreEval,
+    factors: Option<F>,
 }
 
-/// Maximizes the likelihood. `history` seeds the first run's curvature pairs (ignored when its
-/// vectors do not have the length of the search variables).
-fn optimize(
-    eval: &Evaluator<'_>,
+/// A value-stage evaluation waiting for its gradient.
+struct Pending<F> {
+    u: Vec<f64>,
+    kernel: AnyKernel,
+    lambda: f64,
+    /// σf² of the unprofiled layout (the profiled one uses s*).
+    s: Option<f64>,
+    f: f64,
+    core: CoreEval,
+    factors: Option<F>,
+}
+
+/// The search's objective −L over the search vector u, as an [`optim::Objective`]: the value
+/// stage evaluates the likelihood, the gradient stage completes it and remembers the best
+/// completed evaluation.
+struct SearchObjective<'a, P: Likelihood> {
+    problem: &'a P,
+    kernel0: &'a AnyKernel,
+    profiled: bool,
+    pending: Option<Pending<P::Factors>>,
+    best: Option<Best<P::Factors>>,
+}
+
+impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
+    fn value(&mut self, u: &[f64]) -> Result<f64> {
+        self.pending = None;
+        let k = self.kernel0.n_params();
+        let mut kernel = self.kernel0.clone();
+        let (lambda, s) = if self.profiled {
+            kernel.set_log_params(&u[..k]);
+            (u[k].exp(), None)
+        } else {
+            kernel.set_log_params(&u[1..=k]);
+            ((2.0 * (u[k + 1] - u[0])).exp(), Some((2.0 * u[0]).exp()))
+        };
+        let (core, factors) = self.problem.evaluate_value(&kernel, lambda)?;
+        let f = -core.lml_at(s.unwrap_or_else(|| core.s_opt()));
+        self.pending = Some(Pending {
+            u: u.to_vec(),
+            kernel,
+            lambda,
+            s,
+            f,
+            core,
+            factors,
+        });
+        Ok(f)
+    }
+
+    fn gradient(&mut self) -> Result<Vec<f64>> {
+        let Pending {
+            u,
+            kernel,
+            lambda,
+            s,
+            f,
+            mut core,
+            factors,
+        } = self
+            .pending
+            .take()
+            .expect("the gradient is asked for after a value");
+        self.problem
+            .complete_gradient(&kernel, lambda, &mut core, factors.as_ref())?;
+        let g: Vec<f64> = match s {
+            None => core.grad_c_at(core.s_opt()),
+            Some(s) => full_value_grad(&core, s).1,
+        };
+        if self.best.as_ref().is_none_or(|b| f < b.f) {
+            self.best = Some(Best {
+                u,
+                f,
+                core,
+                factors,
+            });
+        }
+        Ok(g.iter().map(|v| -v).collect())
+    }
+}
+
+/// Maximizes the likelihood of `problem`. `history` seeds the first run's curvature pairs
+/// (ignored when its vectors do not have the length of the search variables).
+fn optimize<P: Likelihood>(
+    problem: &P,
     kernel0: &AnyKernel,
     init: &Hyperparameters,
     bounds: &LogBounds,
     params: &GpParams,
     history: &[(Vec<f64>, Vec<f64>)],
     observer: &mut dyn FitObserver,
-) -> Result<Optimum> {
+) -> Result<Optimum<P::Factors>> {
     let k = kernel0.n_params();
     let profiled = params.profile_sigma_f;
     let opts: OptimOptions = params.optim;
@@ -227,38 +336,12 @@ fn optimize(
             full_u(h)
         }
     };
-    let best_seen: RefCell<Option<Best>> = RefCell::new(None);
-    let remember = |u: &[f64], f: f64, mut core: CoreEval| {
-        let mut b = best_seen.borrow_mut();
-        if b.as_ref().is_none_or(|b| f < b.f) {
-            core.factors = None;
-            *b = Some(Best {
-                u: u.to_vec(),
-                f,
-                core,
-            });
-        }
-    };
-    let objective = |u: &[f64]| -> Result<(f64, Vec<f64>)> {
-        let mut kern = kernel0.clone();
-        if profiled {
-            kern.set_log_params(&u[..k]);
-            let lambda = u[k].exp();
-            let core = eval(&kern, lambda, true)?;
-            let s = core.s_opt();
-            let g = core.grad_c_at(s);
-            let f = -core.lml_at(s);
-            remember(u, f, core);
-            Ok((f, g.iter().map(|v| -v).collect()))
-        } else {
-            kern.set_log_params(&u[1..=k]);
-            let s = (2.0 * u[0]).exp();
-            let lambda = (2.0 * (u[k + 1] - u[0])).exp();
-            let core = eval(&kern, lambda, true)?;
-            let (v, g) = full_value_grad(&core, s);
-            remember(u, -v, core);
-            Ok((-v, g.iter().map(|v| -v).collect()))
-        }
+    let mut objective = SearchObjective {
+        problem,
+        kernel0,
+        profiled,
+        pending: None,
+        best: None,
     };
     let runs = 1 + params.restarts;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
@@ -280,15 +363,23 @@ fn optimize(
         } else {
             &[]
         };
-        let res = optim::minimize(objective, &u0, &lo, &hi, &opts, seed_history, |it, f, g| {
-            observer.on_event(&FitEvent::Iteration {
-                run,
-                iteration: it,
-                max_iterations: opts.max_iter,
-                log_marginal_likelihood: -f,
-                gradient_norm: g,
-            })
-        });
+        let res = optim::minimize_objective(
+            &mut objective,
+            &u0,
+            &lo,
+            &hi,
+            &opts,
+            seed_history,
+            |it, f, g| {
+                observer.on_event(&FitEvent::Iteration {
+                    run,
+                    iteration: it,
+                    max_iterations: opts.max_iter,
+                    log_marginal_likelihood: -f,
+                    gradient_norm: g,
+                })
+            },
+        );
         match res {
             Ok(r) => {
                 evaluations += r.evaluations;
@@ -308,10 +399,10 @@ fn optimize(
         return Err(first_err.expect("no run succeeded, so one failed"));
     };
     // The optimizer's best point was evaluated during the search: reuse that evaluation.
-    let mut best_core = best_seen
-        .into_inner()
-        .filter(|b| b.u == best.x)
-        .map(|b| b.core);
+    let (mut best_core, mut best_factors) = match objective.best.take() {
+        Some(b) if b.u == best.x => (Some(b.core), b.factors),
+        _ => (None, None),
+    };
     let mut hyper = if profiled {
         let lambda = best.x[k].exp();
         let s = match &best_core {
@@ -321,7 +412,7 @@ fn optimize(
                 kern.set_log_params(&best.x[..k]);
                 // with the gradient: sparse methods then use the same (stationary) q as the
                 // search did
-                eval(&kern, lambda, true)?.s_opt()
+                problem.evaluate(&kern, lambda, true, false)?.0.s_opt()
             }
         };
         Hyperparameters {
@@ -350,7 +441,7 @@ fn optimize(
                 .map(|(v, (a, b))| v.clamp(*a, *b))
                 .collect();
             let cont = optimize(
-                eval,
+                problem,
                 kernel0,
                 &from_full_u(&clamped, k),
                 bounds,
@@ -360,6 +451,7 @@ fn optimize(
             )?;
             hyper = cont.hyper;
             best_core = cont.core;
+            best_factors = cont.factors;
             best.iterations += cont.report.iterations;
             evaluations += cont.report.evaluations;
             best.reason = cont.report.stop_reason.unwrap_or(StopReason::MaxIterations);
@@ -383,6 +475,7 @@ fn optimize(
         hyper,
         report,
         core: best_core,
+        factors: best_factors,
         history: std::mem::take(&mut best.history),
     })
 }
@@ -457,12 +550,14 @@ pub(crate) fn make_kernel(params: &GpParams, h: &Hyperparameters, dim: usize) ->
 }
 
 /// What [`choose_hyperparameters`] decided.
-struct Chosen {
+struct Chosen<F> {
     pub hyper: Hyperparameters,
     pub report: FitReport,
     pub bounds: Option<LogBounds>,
-    /// The evaluation at `hyper` made during the search (gradient included, no factors).
+    /// The evaluation at `hyper` made during the search (gradient included).
     pub core: Option<CoreEval>,
+    /// Its factors, when the likelihood keeps them in the search (exact).
+    pub factors: Option<F>,
 }
 
 /// A seeded random subset of the training data for the warm start, or `None` when `params`
@@ -491,16 +586,16 @@ pub(crate) fn warm_start_subset(
         .then(|| data.subset(&random_subset(n, size, params.seed ^ WARM_SEED_SALT)))
 }
 
-/// Hyperparameters and report, fitted or fixed, for evaluator `eval` on `data`. With `warm`
-/// (the same likelihood on a subset of the data, see [`warm_start_subset`]), the search on all
-/// data starts from the optimum of a looser search on the subset.
-fn choose_hyperparameters(
+/// Hyperparameters and report, fitted or fixed, for `problem` on `data`. With `warm` (the
+/// same likelihood on a subset of the data, see [`warm_start_subset`]), the search on all data
+/// starts from the optimum of a looser search on the subset.
+fn choose_hyperparameters<P: Likelihood>(
     params: &GpParams,
     data: &TrainingData,
-    eval: &Evaluator<'_>,
-    warm: Option<(&Evaluator<'_>, usize)>,
+    problem: &P,
+    warm: Option<&P>,
     observer: &mut dyn FitObserver,
-) -> Result<Chosen> {
+) -> Result<Chosen<P::Factors>> {
     let defaults = default_initial(data, params)?;
     if let Some(h) = &params.fixed {
         make_kernel(params, h, data.dim())?;
@@ -532,6 +627,7 @@ fn choose_hyperparameters(
             report,
             bounds: None,
             core: None,
+            factors: None,
         });
     }
     let mut init = params.initial.clone().unwrap_or_else(|| defaults.clone());
@@ -540,7 +636,8 @@ fn choose_hyperparameters(
     let mut warm_points = 0;
     let mut warm_evaluations = 0;
     let mut history = Vec::new();
-    if let Some((warm_eval, points)) = warm {
+    if let Some(warm_problem) = warm {
+        let points = warm_problem.points();
         observer.on_event(&FitEvent::Stage("warm start on a subset"));
         let mut loose = params.clone();
         loose.restarts = 0;
@@ -548,7 +645,15 @@ fn choose_hyperparameters(
         loose.optim.gtol_rel = loose.optim.gtol_rel.max(WARM_GTOL_REL);
         // A failed warm start (e.g. a singular subset) only costs its time: start from the
         // defaults as without it.
-        if let Ok(w) = optimize(warm_eval, &kernel0, &init, &bounds, &loose, &[], observer) {
+        if let Ok(w) = optimize(
+            warm_problem,
+            &kernel0,
+            &init,
+            &bounds,
+            &loose,
+            &[],
+            observer,
+        ) {
             init = w.hyper;
             warm_points = points;
             warm_evaluations = w.report.evaluations;
@@ -563,7 +668,9 @@ fn choose_hyperparameters(
         }
         observer.on_event(&FitEvent::Stage("search on all data"));
     }
-    let mut opt = optimize(eval, &kernel0, &init, &bounds, params, &history, observer)?;
+    let mut opt = optimize(
+        problem, &kernel0, &init, &bounds, params, &history, observer,
+    )?;
     opt.report.warm_start_points = warm_points;
     opt.report.warm_start_evaluations = warm_evaluations;
     Ok(Chosen {
@@ -571,6 +678,7 @@ fn choose_hyperparameters(
         report: opt.report,
         bounds: Some(bounds),
         core: opt.core,
+        factors: opt.factors,
     })
 }
 

@@ -35,6 +35,29 @@ fn observer_sees_runs_iterations_and_stages() {
     assert!(!lmls.is_empty());
     // accepted steps never decrease the likelihood
     assert!(lmls.windows(2).all(|w| w[1] >= w[0]), "{lmls:?}");
-    assert!(events.contains(&FitEvent::Stage("final factorization")));
+    // An exact fit takes its final factors from the search's best evaluation.
+    assert!(events.contains(&FitEvent::Stage("final factors from the search")));
+    assert!(!events.contains(&FitEvent::Stage("final factorization")));
     assert!(model.report().runs == 2);
+}
+
+/// The factors an exact fit keeps from its search predict as those of a separate final
+/// factorization at the fitted hyperparameters (a fixed-hyperparameter fit, which factors once).
+#[test]
+fn factors_from_the_search_predict_as_a_final_factorization() {
+    let data = synthetic(60, 3, 0.1, 7);
+    let fitted = GpParams::new().check().unwrap().fit(&data).unwrap();
+    let fixed = GpParams::new()
+        .fixed(fitted.hyperparameters().clone())
+        .check()
+        .unwrap()
+        .fit(&data)
+        .unwrap();
+    let x: Vec<f64> = (0..30).map(|i| (i as f64 * 0.37).sin()).collect();
+    let x = gazemap_gp::faer::MatRef::from_row_major_slice(&x, 10, 3);
+    let (a, b) = (fitted.predict(x).unwrap(), fixed.predict(x).unwrap());
+    for i in 0..10 {
+        assert!((a.mean[i] - b.mean[i]).abs() < 1e-10 * (1.0 + b.mean[i].abs()));
+        assert!((a.var[i] - b.var[i]).abs() < 1e-10 * b.var[i]);
+    }
 }
