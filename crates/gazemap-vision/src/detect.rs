@@ -112,6 +112,23 @@ pub trait TagDetector {
     fn detect(&mut self, image: &GrayImage) -> Result<Vec<TagDetection>, VisionError> {
         self.detect_in(image, PixelRect::full(image))
     }
+
+    /// Detects tags inside `region` with quad detection on the image shrunk by `decimate`
+    /// (a coarse, faster search; decoding stays at full resolution). The default ignores the
+    /// factor and searches as [`TagDetector::detect_in`].
+    ///
+    /// # Errors
+    ///
+    /// As [`TagDetector::detect_in`].
+    fn detect_in_decimated(
+        &mut self,
+        image: &GrayImage,
+        region: PixelRect,
+        decimate: f32,
+    ) -> Result<Vec<TagDetection>, VisionError> {
+        let _ = decimate;
+        self.detect_in(image, region)
+    }
 }
 
 /// Settings of the AprilTag detector.
@@ -350,6 +367,31 @@ impl TagDetector for AprilTagDetector {
             .collect();
         sort_detections(&mut detections);
         Ok(detections)
+    }
+
+    /// The C library's quad decimation at `decimate` (at least the detector's own) with edge
+    /// refinement (which recovers the corners' accuracy the decimation loses), for this call.
+    fn detect_in_decimated(
+        &mut self,
+        image: &GrayImage,
+        region: PixelRect,
+        decimate: f32,
+    ) -> Result<Vec<TagDetection>, VisionError> {
+        let own = self.params;
+        let coarse = DetectorParams {
+            decimate: decimate.max(own.decimate),
+            refine_edges: true,
+            ..own
+        };
+        coarse.check()?;
+        self.detector.set_decimation(coarse.decimate);
+        self.detector.set_refine_edges(true);
+        self.params = coarse;
+        let found = self.detect_in(image, region);
+        self.detector.set_decimation(own.decimate);
+        self.detector.set_refine_edges(own.refine_edges);
+        self.params = own;
+        found
     }
 }
 

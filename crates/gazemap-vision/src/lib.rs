@@ -20,6 +20,8 @@
 //! - [`HeadPosePipeline`]: detection (with [`TrackingParams`]), pose and fusion per frame →
 //!   [`FrameResult`]; [`frame_record`] turns it into a row of the head-pose CSV.
 //! - [`ImageDirectory`], [`Y4mReader`]: frame sources yielding [`SourceFrame`]s.
+//! - [`process_in_segments`]: offline input with frames in parallel (contiguous segments, one
+//!   pipeline per worker, results in frame order).
 //! - [`TagScene`] (tags anywhere, any camera, occlusion) and [`HeadbandRenderer`] (a user of it)
 //!   with [`RenderParams`] → [`RenderedFrame`].
 //!
@@ -70,6 +72,7 @@ mod error;
 mod fusion;
 mod image;
 mod input;
+mod parallel;
 mod pipeline;
 mod pose;
 mod render;
@@ -83,6 +86,7 @@ pub use fusion::{
 };
 pub use image::{GrayImage, PixelRect, decode_image, read_image};
 pub use input::{IMAGE_EXTENSIONS, ImageDirectory, SourceFrame, Y4mChroma, Y4mReader};
+pub use parallel::{FrameInput, ProcessedFrame, QueuedFrame, process_in_segments};
 pub use pipeline::{FrameResult, HeadPosePipeline, Search, TrackingParams, frame_record};
 pub use pose::{TagPose, TagPoseEstimator, TagPoseParams, estimate_tag_pose_normalized};
 pub use render::{HeadbandRenderer, RenderParams, RenderedFrame, TagScene, VisibleTag};

@@ -1,6 +1,8 @@
 //! The per-frame pipeline from a driver-camera image to a head pose: detection (in a region of
-//! interest around the previous frame's headband when tracking, with a full-frame search when
-//! the headband is lost), tag poses, and fusion.
+//! interest around the previous frame's headband when tracking; when there is none or the
+//! headband is lost there, optionally a coarse search of the whole frame at a quad decimation,
+//! refined at full resolution in a region around what it found, and a full-resolution search of
+//! the whole frame when that is off or fails), tag poses, and fusion.
 
 use gazemap_geometry::PinholeCamera;
 
@@ -20,10 +22,13 @@ use crate::pose::{TagPoseEstimator, TagPoseParams};
 /// | `enabled` | `true` | — | search near the previous frame's headband first |
 /// | `margin_factor` | `0.6` | ≥ 0 | the region is the box of the previous frame's headband tag corners grown by this fraction of its larger side on every side (room for head motion and for tags turning into view) |
 /// | `min_margin_px` | `24` | ≥ 0 | … and by at least this many pixels |
+/// | `coarse_decimate` | `1.0` (off: at 2 the renderer sweep's p95 rotation error at 640×480 rose from within its 1.5° bar to 1.84°) | 1 (off), or > 1 | the whole frame is first searched at this quad decimation (with edge refinement), and the headband tags it finds give a region (grown as above) searched at full resolution; 1 searches the whole frame at full resolution directly |
 ///
-/// The full frame is searched when there is no previous headband, or when the region yields
-/// fewer headband tags than the fusion's `min_tags` or fewer than the previous frame had
-/// minus one (a tag lost at the region's edge).
+/// The whole frame is searched when there is no previous headband (or `enabled` is off), or
+/// when the region yields fewer headband tags than the fusion's `min_tags` or fewer than the
+/// previous frame had minus one (a tag lost at the region's edge): coarsely first (when
+/// `coarse_decimate` > 1), accepted when its full-resolution region holds `min_tags` headband
+/// tags, else at full resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingParams {
     /// Use a region of interest.
@@ -32,6 +37,8 @@ pub struct TrackingParams {
     pub margin_factor: f64,
     /// Minimum margin, pixels.
     pub min_margin_px: f64,
+    /// Quad decimation of the coarse whole-frame search (1: none).
+    pub coarse_decimate: f32,
 }
 
 impl Default for TrackingParams {
@@ -40,6 +47,7 @@ impl Default for TrackingParams {
             enabled: true,
             margin_factor: 0.6,
             min_margin_px: 24.0,
+            coarse_decimate: 1.0,
         }
     }
 }
@@ -53,6 +61,14 @@ pub enum Search {
     Region(PixelRect),
     /// The region, then the whole frame (the headband was lost in the region).
     RegionThenFull(PixelRect),
+    /// The whole frame coarsely, then at full resolution the region around what it found
+    /// (after a lost `previous` region, if any).
+    Coarse {
+        /// The tracked region searched first, if any.
+        previous: Option<PixelRect>,
+        /// The full-resolution region around the coarse search's tags.
+        region: PixelRect,
+    },
 }
 
 /// What the pipeline found in one frame.
@@ -105,6 +121,13 @@ impl<D: TagDetector> HeadPosePipeline<D> {
         tracking: TrackingParams,
     ) -> Result<Self, VisionError> {
         let fusion = fusion.check()?;
+        if !(tracking.coarse_decimate.is_finite() && tracking.coarse_decimate >= 1.0) {
+            return Err(VisionError::InvalidParameter {
+                name: "coarse_decimate",
+                value: tracking.coarse_decimate.to_string(),
+                reason: "must be ≥ 1 (1: no coarse search)".into(),
+            });
+        }
         for (name, value) in [
             ("margin_factor", tracking.margin_factor),
             ("min_margin_px", tracking.min_margin_px),
@@ -161,20 +184,30 @@ impl<D: TagDetector> HeadPosePipeline<D> {
             });
         }
         let needed = self.fusion.min_tags;
-        let (detections, search) = match self.previous.filter(|_| self.tracking.enabled) {
+        let previous = self.previous.filter(|_| self.tracking.enabled);
+        let tracked = match previous {
             Some((region, previous_count)) => {
                 let found = self.headband_detections(image, region)?;
-                if found.len() >= needed && found.len() + 1 >= previous_count {
-                    (found, Search::Region(region))
-                } else {
-                    let full = self.headband_detections(image, PixelRect::full(image))?;
-                    (full, Search::RegionThenFull(region))
+                (found.len() >= needed && found.len() + 1 >= previous_count)
+                    .then_some((found, Search::Region(region)))
+            }
+            None => None,
+        };
+        let (detections, search) = match tracked {
+            Some(t) => t,
+            None => {
+                let previous = previous.map(|p| p.0);
+                match self.coarse_search(image, previous)? {
+                    Some(c) => c,
+                    None => (
+                        self.headband_detections(image, PixelRect::full(image))?,
+                        match previous {
+                            Some(region) => Search::RegionThenFull(region),
+                            None => Search::Full,
+                        },
+                    ),
                 }
             }
-            None => (
-                self.headband_detections(image, PixelRect::full(image))?,
-                Search::Full,
-            ),
         };
         let mut observations = Vec::with_capacity(detections.len());
         let mut rejected = Vec::new();
@@ -196,6 +229,31 @@ impl<D: TagDetector> HeadPosePipeline<D> {
             rejected,
             search,
         })
+    }
+
+    /// The coarse whole-frame search and its full-resolution region: `None` when it is off or
+    /// the region does not hold `min_tags` headband tags.
+    fn coarse_search(
+        &mut self,
+        image: &GrayImage,
+        previous: Option<PixelRect>,
+    ) -> Result<Option<(Vec<TagDetection>, Search)>, VisionError> {
+        let factor = self.tracking.coarse_decimate;
+        if factor <= 1.0 {
+            return Ok(None);
+        }
+        let mut coarse =
+            self.detector
+                .detect_in_decimated(image, PixelRect::full(image), factor)?;
+        coarse.retain(|d| self.model.head_from_tag(d.id).is_some());
+        let Some((region, _)) = self.next_region(&coarse, image) else {
+            return Ok(None);
+        };
+        let found = self.headband_detections(image, region)?;
+        Ok(
+            (found.len() >= self.fusion.min_tags && found.len() >= coarse.len())
+                .then_some((found, Search::Coarse { previous, region })),
+        )
     }
 
     fn headband_detections(

@@ -25,6 +25,8 @@ fn tracking_keeps_the_recall_of_full_frame_detection_on_a_head_turn() {
             FusionParams::default(),
             TrackingParams {
                 enabled,
+                // the reference searches every frame whole at full resolution
+                coarse_decimate: if enabled { 2.0 } else { 1.0 },
                 ..TrackingParams::default()
             },
         )
