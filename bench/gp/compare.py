@@ -5,12 +5,19 @@
     python3 bench/gp/compare.py            # from the repository root
     python3 bench/gp/compare.py --quick    # smaller sizes
 
-Builds `crates/gazemap-gp/examples/gp_bench.rs` in release mode (CARGO_TARGET_DIR defaults to
-target-gp), writes seeded data as CSV to a temporary directory, and prints one line per
-benchmark with both timings and the ratio (sklearn time / ours).
+Builds `crates/gazemap-gp/examples/gp_bench.rs` and the `gazemap` binary in release mode
+(CARGO_TARGET_DIR defaults to target-gp), writes seeded data as CSV to a temporary directory,
+and prints one line per benchmark with both timings and the ratio (sklearn time / ours).
+
+The first line is the in-process engine; the second is `gazemap gpr fit` as a user runs it (a
+new process: start, CSV parsing, the fit, the model file written), best of 3, beside
+scikit-learn's `fit` on the same arrays and beside a Python process doing what a user's script
+does (start, import, np.loadtxt of the CSV, fit, pickle.dump of the model), at an equal
+optimum (the LML of both is printed).
 """
 
 import argparse
+import re
 import json
 import os
 import subprocess
@@ -26,6 +33,33 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target-gp"))
 BIN = os.path.join(TARGET, "release", "examples", "gp_bench")
+GAZEMAP = os.path.join(TARGET, "release", "gazemap")
+
+SKLEARN_SCRIPT = """
+import pickle, sys
+import numpy as np
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+d = np.loadtxt(sys.argv[1], delimiter=",", skiprows=1)
+X, y = d[:, :-1], d[:, -1]
+kern = ConstantKernel(1.0, (1e-5, 1e5)) * RBF(1.0, (1e-5, 1e5)) + WhiteKernel(0.1, (1e-5, 1e5))
+gp = GaussianProcessRegressor(kernel=kern, alpha=0.0, random_state=0).fit(X, y)
+with open(sys.argv[2], "wb") as f:
+    pickle.dump(gp, f)
+print(gp.log_marginal_likelihood_value_)
+"""
+
+
+def gpr_fit_cli(csv, out, d):
+    """`gazemap gpr fit` as a user runs it: wall time of the whole process and its LML."""
+    cols = ",".join(f"x{k}" for k in range(d))
+    cmd = [GAZEMAP, "gpr", "fit", "--data", csv, "--x", cols, "--y", "y", "--basis", "none",
+           "--out", out]
+    t = time.perf_counter()
+    p = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    m = re.findall(r"fitted .*log marginal likelihood (-?[0-9.]+)", p.stderr)
+    return wall, float(m[-1]) if m else float("nan"), p.stderr
 
 
 def data(n, d, seed):
@@ -54,6 +88,10 @@ def main():
         ["cargo", "build", "--release", "-p", "gazemap-gp", "--example", "gp_bench"],
         cwd=ROOT, check=True, env={**os.environ, "CARGO_TARGET_DIR": TARGET},
     )
+    subprocess.run(
+        ["cargo", "build", "--release", "--bin", "gazemap"],
+        cwd=ROOT, check=True, env={**os.environ, "CARGO_TARGET_DIR": TARGET},
+    )
     print(f"scikit-learn {sklearn.__version__}, numpy {np.__version__}, {os.cpu_count()} cores")
     n_exact = 500 if a.quick else 2000
     n_vfe = 20000 if a.quick else 100000
@@ -72,6 +110,23 @@ def main():
             f"exact fit n={n_exact} d=6: sklearn {sk_t:.3f} s (LML {sk_lml:.6f}), "
             f"gazemap {r['seconds']:.3f} s (LML {r['lml']:.6f}, {r['evaluations']} evals); "
             f"speed-up {sk_t / r['seconds']:.2f}x, LML diff {r['lml'] - sk_lml:+.2e}"
+        )
+        # 1b. the same fit as a user runs both: a process each, CSV to model file
+        runs = [gpr_fit_cli(p, os.path.join(tmp, "m.gpm"), 6) for _ in range(3)]
+        cli_t = min(r[0] for r in runs)
+        cli_lml = runs[0][1]
+        script = os.path.join(tmp, "fit.py")
+        with open(script, "w") as f:
+            f.write(SKLEARN_SCRIPT)
+        t = time.perf_counter()
+        out = subprocess.run([sys.executable, script, p, os.path.join(tmp, "m.pkl")],
+                             check=True, capture_output=True, text=True).stdout
+        sk_script_t = time.perf_counter() - t
+        print(
+            f"gazemap gpr fit (process, CSV, fit, model file; best of 3) n={n_exact}: {cli_t:.3f} s "
+            f"(LML {cli_lml:.6f}); sklearn fit alone {sk_t:.3f} s, as a script {sk_script_t:.3f} s "
+            f"(LML {float(out):.6f}); speed-up {sk_t / cli_t:.2f}x vs fit alone, "
+            f"{sk_script_t / cli_t:.2f}x vs the script"
         )
         # 2. Cholesky n=4000
         n = 2000 if a.quick else 4000

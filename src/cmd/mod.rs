@@ -2,6 +2,7 @@
 
 pub mod args;
 pub mod attend;
+pub mod batch;
 pub mod calibrate;
 pub mod formats;
 pub mod gpr;

@@ -18,7 +18,7 @@ use gazemap_formats::{
 };
 use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
-use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame};
+use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame, ValidPredictOptions};
 use gazemap_study::{
     Config, EvaluationOptions, GazeModel, GazeModelParams, Normalization, PredictOptions, Preset,
     RegionKind, SparseMethod, StreamPredictor, StudyError, TrainSample, figure, report, simulate,
@@ -327,18 +327,34 @@ pub struct TrainArgs {
 ///   gazemap predict --model gaze.model --frames drive.csv --out gaze.jsonl
 ///   gazemap predict --model gaze.model --frames drive.csv --normalization whole --out gaze.jsonl
 ///   tail -f live.csv | gazemap predict --model gaze.model --frames - --out -
+///   gazemap predict --model gaze.model --frames 'fleet/*.csv' --out-dir gaze/
+///
+/// Many recordings: several --frames inputs (or quoted glob patterns) with --out-dir write
+/// DIR/NAME.jsonl per input (NAME: the input's file stem, with parent directories added where
+/// two inputs share one), in parallel with one progress bar; an input that fails is reported
+/// and the others go on. Exit code 0 when all succeeded, 2 when any failed on bad input or
+/// skipped records, else 1.
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct PredictArgs {
     /// Model written by `gazemap train`.
     #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Head-pose frames CSV, or `-` for standard input.
-    #[arg(long, value_name = "CSV|-")]
-    pub frames: PathBuf,
-    /// JSON Lines output, or `-` for standard output.
-    #[arg(long, value_name = "FILE|-", default_value = "-")]
+    /// Head-pose frames CSV, or `-` for standard input; with --out-dir, several CSVs or glob
+    /// patterns (quoted).
+    #[arg(long, value_name = "CSV|-", num_args = 1.., required = true)]
+    pub frames: Vec<PathBuf>,
+    /// JSON Lines output, or `-` for standard output (one input).
+    #[arg(
+        long,
+        value_name = "FILE|-",
+        default_value = "-",
+        conflicts_with = "out_dir"
+    )]
     pub out: PathBuf,
+    /// The directory of the outputs, one NAME.jsonl per input (created if needed).
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
     /// Level of the confidence region.
     #[arg(long, default_value_t = 0.95)]
     pub level: f64,
@@ -718,7 +734,20 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
 /// Runs `gazemap predict`: reads the frames, feeds them to the library's stream predictor and
 /// writes its records.
 pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
-    gazemap_formats::check_output(&args.out, &[&args.model, &args.frames])?;
+    let single = match (&args.out_dir, args.frames.as_slice()) {
+        (None, [frames]) => {
+            gazemap_formats::check_output(&args.out, &[&args.model, frames])?;
+            Some(frames)
+        }
+        (None, many) => {
+            return Err(UsageError(format!(
+                "{} inputs given with --out: give one input with --out, or several with --out-dir",
+                many.len()
+            ))
+            .into());
+        }
+        (Some(_), _) => None,
+    };
     let options = PredictOptions {
         region: args.region.kind(),
         level: args.level,
@@ -742,22 +771,102 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     let bytes = gazemap_formats::read_bytes(&args.model)?;
     let model = GazeModel::from_bytes(&bytes)
         .with_context(|| format!("reading the model {}", args.model.display()))?;
+    let Some(frames) = single else {
+        let out_dir = args.out_dir.as_ref().expect("the batch mode has --out-dir");
+        if args.frames.iter().any(|f| f.as_os_str() == "-") {
+            return Err(UsageError(
+                "--frames - (standard input) is one stream: give it alone with --out".to_owned(),
+            )
+            .into());
+        }
+        let inputs = crate::cmd::batch::expand_inputs(&args.frames)?;
+        let jobs = crate::cmd::batch::jobs(&inputs, out_dir, "jsonl")?;
+        for job in &jobs {
+            gazemap_formats::check_output(&job.output, &[&args.model])?;
+        }
+        return Ok(crate::cmd::batch::run_all(
+            "predict",
+            &jobs,
+            "frames",
+            |job, tick| {
+                let label = format!("{}: ", job.input.display());
+                let (n, skipped) = predict_one(&model, options, &job.input, &job.output, &label)?;
+                tick(n as u64);
+                Ok(crate::cmd::batch::Done {
+                    code: if skipped == 0 {
+                        0
+                    } else {
+                        crate::exit::BAD_INPUT
+                    },
+                    summary: format!("predicted {n} frames, skipped {skipped} malformed records"),
+                })
+            },
+        ));
+    };
     let stdin_name = Path::new("-");
-    let input: Box<dyn std::io::Read> = if args.frames == stdin_name {
+    if args.out != stdin_name {
+        let (n, skipped) = predict_one(&model, options, frames, &args.out, "")?;
+        writeln!(
+            std::io::stderr().lock(),
+            "predicted {n} frames; wrote {}",
+            args.out.display()
+        )?;
+        return Ok(if skipped == 0 {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(crate::exit::BAD_INPUT)
+        });
+    }
+    // Standard output is line-buffered: one write per record, at camera rate.
+    let stdout = std::io::stdout();
+    let mut lock = stdout.lock();
+    let skipped = predict_stream(&model, options, frames, &mut lock, "")?.1;
+    // Every good record is written; a skipped one makes the run exit 2 all the same, so a
+    // batch script notices (the rule of every command that reads a stream of records).
+    Ok(if skipped == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(crate::exit::BAD_INPUT)
+    })
+}
+
+/// Predicts the frames of `frames` (a file, or `-` for standard input) into the file `out`
+/// (atomically: a failed run leaves no file). Returns (frames written, records skipped).
+fn predict_one(
+    model: &GazeModel,
+    options: ValidPredictOptions,
+    frames: &Path,
+    out: &Path,
+    label: &str,
+) -> anyhow::Result<(usize, usize)> {
+    gazemap_formats::write_atomic_with(out, |w| predict_stream(model, options, frames, w, label))
+}
+
+/// Predicts the frames of `frames` (a file, or `-` for standard input) into `out`, one JSON
+/// line per frame, flushed after each batch. Returns (frames written, records skipped).
+fn predict_stream(
+    model: &GazeModel,
+    options: ValidPredictOptions,
+    frames: &Path,
+    out: &mut dyn Write,
+    label: &str,
+) -> anyhow::Result<(usize, usize)> {
+    let stdin_name = Path::new("-");
+    let input: Box<dyn std::io::Read> = if frames == stdin_name {
         Box::new(std::io::stdin().lock())
     } else {
         Box::new(
-            std::fs::File::open(&args.frames).map_err(|source| FormatError::Io {
-                path: args.frames.clone(),
+            std::fs::File::open(frames).map_err(|source| FormatError::Io {
+                path: frames.to_path_buf(),
                 action: "cannot open",
                 source,
             })?,
         )
     };
-    let reader = FramesReader::from_reader(&args.frames, std::io::BufReader::new(input))?;
+    let reader = FramesReader::from_reader(frames, std::io::BufReader::new(input))?;
     let whole = matches!(options.options().normalization, Normalization::Whole);
-    let run = |out: &mut dyn Write| -> anyhow::Result<(usize, usize)> {
-        let mut predictor = StreamPredictor::new(&model, options);
+    {
+        let mut predictor = StreamPredictor::new(model, options);
         let mut written = 0usize;
         let mut skipped = 0usize;
         // Frames written without a prediction, by reason (a driver and phase whose statistics
@@ -783,7 +892,7 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
                 Err(e @ FormatError::Io { .. }) => return Err(e.into()),
                 Err(e) => {
                     skipped += 1;
-                    let _ = writeln!(std::io::stderr().lock(), "warning: skipped: {e}");
+                    let _ = writeln!(std::io::stderr().lock(), "{label}warning: skipped: {e}");
                     continue;
                 }
             };
@@ -796,39 +905,16 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             for (reason, n) in &unpredicted {
                 let _ = writeln!(
                     std::io::stderr().lock(),
-                    "warning: {n} frames written without a prediction: {reason}"
+                    "{label}warning: {n} frames written without a prediction: {reason}"
                 );
             }
         }
         if skipped > 0 {
             let _ = writeln!(
                 std::io::stderr().lock(),
-                "warning: skipped {skipped} malformed records"
+                "{label}warning: skipped {skipped} malformed records"
             );
         }
         Ok((written, skipped))
-    };
-    let skipped;
-    if args.out == stdin_name {
-        // Standard output is line-buffered: one write per record, at camera rate.
-        let stdout = std::io::stdout();
-        let mut lock = stdout.lock();
-        skipped = run(&mut lock)?.1;
-    } else {
-        // A failed run leaves no file, and its own error is reported.
-        let n;
-        (n, skipped) = gazemap_formats::write_atomic_with(&args.out, |w| run(w))?;
-        writeln!(
-            std::io::stderr().lock(),
-            "predicted {n} frames; wrote {}",
-            args.out.display()
-        )?;
     }
-    // Every good record is written; a skipped one makes the run exit 2 all the same, so a
-    // batch script notices (the rule of every command that reads a stream of records).
-    Ok(if skipped == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(crate::exit::BAD_INPUT)
-    })
 }

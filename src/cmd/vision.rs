@@ -2,7 +2,7 @@
 //! (argument definitions, file paths, progress and terminal output). The work is in the crate.
 
 use std::io::{BufReader, IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -11,9 +11,10 @@ use clap::{Args, Subcommand, ValueEnum};
 use gazemap_formats::{CameraFile, FrameRecord, Headband, Phase, write_frames};
 use gazemap_geometry::{DriverCamera, EulerAngles};
 use gazemap_vision::{
-    AprilTagDetector, DetectorParams, FusionMethod, FusionParams, HeadPosePipeline, HeadbandModel,
-    ImageDirectory, SourceFrame, TagDetection, TagDetector, TagPose, TagPoseEstimator,
-    TagPoseParams, TrackingParams, Y4mReader, frame_record, read_image,
+    AprilTagDetector, DetectorParams, FrameInput, FusionMethod, FusionParams, HeadPosePipeline,
+    HeadbandModel, ImageDirectory, QueuedFrame, TagDetection, TagDetector, TagPose,
+    TagPoseEstimator, TagPoseParams, TrackingParams, Y4mReader, frame_record, process_in_segments,
+    read_image,
 };
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
@@ -120,27 +121,47 @@ pub enum MethodArg {
 /// one head pose per frame, written as a head-pose frames CSV (docs/formats.md). A frame with too
 /// few tags is kept and marked missing; an unreadable frame is reported, marked missing, and the
 /// run goes on. Exit code 2 if any frame could not be read.
+///
+/// Offline input (a directory, a .y4m file) is processed with frames in parallel across the
+/// cores (contiguous segments of frames, tracking inside each), written in frame order.
+///
+/// Many recordings: give several inputs (or quoted glob patterns) with --out-dir; each input is
+/// written to DIR/NAME.csv (NAME: the input's name, with parent directories added where two
+/// inputs share one), inputs run in parallel with one progress bar, the driver id of each is
+/// NAME unless --driver is given, and an input that fails is reported while the others go on.
+/// Exit code 0 when all succeeded, 2 when any failed on bad input or had unreadable frames,
+/// else 1.
 #[derive(Debug, Args)]
 #[command(after_help = "Examples:\n  \
     gazemap headpose --frames frames/ --camera cam.json --headband headband.json --out headpose.csv\n  \
+    gazemap headpose --frames 'fleet/*/frames' --camera cam.json --headband headband.json --out-dir poses/\n  \
     ffmpeg -i drive.mp4 -f yuv4mpegpipe - | gazemap headpose --frames - --camera cam.json \\\n      \
     --headband headband.json --out headpose.csv --driver d03 --phase driving")]
 pub struct HeadposeArgs {
-    /// A directory of images, or - for a YUV4MPEG2 stream on standard input.
-    #[arg(long, value_name = "DIR|-")]
-    pub frames: PathBuf,
+    /// A directory of images, a .y4m file, or - for a YUV4MPEG2 stream on standard input; with
+    /// --out-dir, several of them or glob patterns (quoted).
+    #[arg(long, value_name = "DIR|Y4M|-", num_args = 1.., required = true)]
+    pub frames: Vec<PathBuf>,
     /// The driver camera's file (intrinsics and distortion; frames must have its size).
     #[arg(long, value_name = "CAMERA_JSON")]
     pub camera: PathBuf,
     /// The headband file (tag size and each tag's pose on the head).
     #[arg(long, value_name = "HEADBAND_JSON")]
     pub headband: PathBuf,
-    /// The head-pose CSV to write (atomically).
-    #[arg(long, value_name = "CSV")]
-    pub out: PathBuf,
-    /// Driver id written into the CSV.
-    #[arg(long, default_value = "d01")]
-    pub driver: String,
+    /// The head-pose CSV to write (atomically), for one input.
+    #[arg(
+        long,
+        value_name = "CSV",
+        required_unless_present = "out_dir",
+        conflicts_with = "out_dir"
+    )]
+    pub out: Option<PathBuf>,
+    /// The directory of the outputs, one NAME.csv per input (created if needed).
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+    /// Driver id written into the CSV [default: d01; with --out-dir, each input's NAME].
+    #[arg(long)]
+    pub driver: Option<String>,
     /// Study phase written into the CSV.
     #[arg(long, value_enum, default_value_t = PhaseArg::Parked)]
     pub phase: PhaseArg,
@@ -156,6 +177,16 @@ pub struct HeadposeArgs {
     /// Search every frame whole (no region-of-interest tracking).
     #[arg(long)]
     pub no_tracking: bool,
+    /// The whole frame (no tracked region, or the headband lost in it) is first searched with
+    /// quad decimation by this factor and edge refinement, then at full resolution around the
+    /// tags found; the full-resolution whole frame only if that fails (1: no coarse search;
+    /// 2 is faster, but loses accuracy on small tags).
+    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    pub coarse_decimate: f32,
+    /// Workers processing frames of one offline input in parallel [default: the cores; with
+    /// --out-dir and at least as many inputs as cores, 1].
+    #[arg(long, value_name = "N")]
+    pub frame_workers: Option<usize>,
     /// A labels CSV of the video (from `gazemap simulate --video`; docs/formats.md): the output
     /// has one row per label, joined on the video frame, with the label's driver, phase, frame,
     /// time and target instead of --driver, --phase and --fps.
@@ -354,80 +385,231 @@ pub fn tags_detect(args: &TagsDetectArgs) -> anyhow::Result<ExitCode> {
 /// How many per-frame notes (missing, unreadable) are printed before they are only counted.
 const MAX_NOTES: usize = 20;
 
-/// Estimates the head pose of every frame and writes the head-pose CSV. Exit code 2 if any
-/// frame could not be read.
+/// Estimates the head pose of every frame and writes the head-pose CSV (or, with --out-dir,
+/// one per input). Exit code 2 if any frame could not be read.
 pub fn headpose(args: &HeadposeArgs) -> anyhow::Result<ExitCode> {
-    if args.driver.trim().is_empty() {
+    if let Some(driver) = &args.driver
+        && driver.trim().is_empty()
+    {
         return Err(UsageError(
             "--driver is empty: it names the driver in every row of the CSV".to_owned(),
         )
         .into());
-    }
-    gazemap_formats::check_output(&args.out, &[&args.frames, &args.camera, &args.headband])?;
-    if let Some(labels) = &args.labels {
-        gazemap_formats::check_output(&args.out, &[labels])?;
     }
     if let Some(fps) = args.fps
         && !(fps.is_finite() && fps > 0.0)
     {
         return Err(UsageError(format!("--fps {fps}: must be a positive number")).into());
     }
-    let camera =
-        CameraFile::read(&args.camera).context("reading the camera given with --camera")?;
-    let headband =
-        Headband::read(&args.headband).context("reading the headband given with --headband")?;
-    let model = HeadbandModel::from_headband(&headband)
-        .with_context(|| format!("{}", args.headband.display()))?;
-    let detector =
-        AprilTagDetector::new(args.detector.params()).context("setting up the tag detector")?;
-    let fusion = FusionParams {
-        method: match args.method {
-            MethodArg::Geodesic => FusionMethod::GeodesicMedian,
-            MethodArg::PerAngle => FusionMethod::PerAngleMedian,
-        },
-        min_tags: args.min_tags,
-        ..FusionParams::default()
-    };
-    let tracking = TrackingParams {
-        enabled: !args.no_tracking,
-        ..TrackingParams::default()
-    };
-    let mut pipeline = HeadPosePipeline::new(
-        detector,
-        camera.camera,
-        model,
-        TagPoseParams::default(),
-        fusion,
-        tracking,
-    )
-    .context("--min-tags")?;
-
-    let (source, total, header_fps): (Box<dyn Iterator<Item = SourceFrame>>, Option<u64>, _) =
-        if args.frames.as_os_str() == "-" {
-            let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, std::io::stdin()))
-                .context("reading the y4m stream on standard input (--frames -)")?;
-            // Every frame of a stream has the header's size: a camera file of another size is
-            // the wrong file, said once before any frame rather than once per frame.
-            let size = camera.camera.image_size();
-            if reader.size() != (size.width, size.height) {
-                let (w, h) = reader.size();
-                return Err(UsageError(format!(
-                    "the y4m stream's frames are {w}×{h} px but the camera file {} describes {}×{} px: give the camera file of the camera that recorded the stream",
-                    args.camera.display(),
-                    size.width,
-                    size.height
-                ))
-                .into());
-            }
-            let rate = reader
-                .frame_rate()
-                .map(|(n, d)| f64::from(n) / f64::from(d));
-            (Box::new(reader), None, rate)
-        } else {
-            let dir = ImageDirectory::open(&args.frames).context("--frames")?;
-            let n = dir.files().len() as u64;
-            (Box::new(dir), Some(n), None)
+    if args.frame_workers == Some(0) {
+        return Err(UsageError("--frame-workers 0: must be at least 1".to_owned()).into());
+    }
+    let setup = HeadposeSetup::new(args)?;
+    let cores = rayon::current_num_threads();
+    let Some(out_dir) = &args.out_dir else {
+        let [input] = args.frames.as_slice() else {
+            return Err(UsageError(format!(
+                "{} inputs given with --out: give one input with --out, or several with --out-dir",
+                args.frames.len()
+            ))
+            .into());
         };
+        let out = args.out.as_ref().expect("clap requires --out or --out-dir");
+        gazemap_formats::check_output(out, &[input, &args.camera, &args.headband])?;
+        if let Some(labels) = &args.labels {
+            gazemap_formats::check_output(out, &[labels])?;
+        }
+        let driver = args.driver.as_deref().unwrap_or("d01");
+        let workers = args.frame_workers.unwrap_or(cores);
+        let done = headpose_one(args, &setup, input, out, driver, workers, true, &|_| {})?;
+        eprintln!("headpose: {} → {}", done.summary, out.display());
+        return Ok(ExitCode::from(done.code));
+    };
+    if args.labels.is_some() {
+        return Err(UsageError(
+            "--labels joins the labels of one video: give one input with --out".to_owned(),
+        )
+        .into());
+    }
+    if args.frames.iter().any(|f| f.as_os_str() == "-") {
+        return Err(UsageError(
+            "--frames - (standard input) is one stream: give it alone with --out".to_owned(),
+        )
+        .into());
+    }
+    let inputs = crate::cmd::batch::expand_inputs(&args.frames)?;
+    let jobs = crate::cmd::batch::jobs(&inputs, out_dir, "csv")?;
+    for job in &jobs {
+        gazemap_formats::check_output(&job.output, &[&args.camera, &args.headband])?;
+    }
+    let workers = args
+        .frame_workers
+        .unwrap_or(if jobs.len() >= cores { 1 } else { cores });
+    Ok(crate::cmd::batch::run_all(
+        "headpose",
+        &jobs,
+        "frames",
+        |job, tick| {
+            let driver = args.driver.as_deref().unwrap_or(&job.name);
+            headpose_one(
+                args,
+                &setup,
+                &job.input,
+                &job.output,
+                driver,
+                workers,
+                false,
+                tick,
+            )
+        },
+    ))
+}
+
+/// What every input of `headpose` shares: the camera, the headband and the settings.
+struct HeadposeSetup {
+    camera: CameraFile,
+    model: HeadbandModel,
+    detector: DetectorParams,
+    fusion: FusionParams,
+    tracking: TrackingParams,
+}
+
+impl HeadposeSetup {
+    fn new(args: &HeadposeArgs) -> anyhow::Result<Self> {
+        let camera =
+            CameraFile::read(&args.camera).context("reading the camera given with --camera")?;
+        let headband =
+            Headband::read(&args.headband).context("reading the headband given with --headband")?;
+        let model = HeadbandModel::from_headband(&headband)
+            .with_context(|| format!("{}", args.headband.display()))?;
+        let detector = args.detector.params();
+        // Checked once here, so that a bad setting is one usage error, not one per worker.
+        AprilTagDetector::new(detector).context("setting up the tag detector")?;
+        let fusion = FusionParams {
+            method: match args.method {
+                MethodArg::Geodesic => FusionMethod::GeodesicMedian,
+                MethodArg::PerAngle => FusionMethod::PerAngleMedian,
+            },
+            min_tags: args.min_tags,
+            ..FusionParams::default()
+        };
+        let tracking = TrackingParams {
+            enabled: !args.no_tracking,
+            coarse_decimate: args.coarse_decimate,
+            ..TrackingParams::default()
+        };
+        let s = Self {
+            camera,
+            model,
+            detector,
+            fusion,
+            tracking,
+        };
+        s.pipeline().context("--min-tags or --coarse-decimate")?;
+        Ok(s)
+    }
+
+    fn pipeline(&self) -> Result<HeadPosePipeline<AprilTagDetector>, gazemap_vision::VisionError> {
+        HeadPosePipeline::new(
+            AprilTagDetector::new(self.detector)?,
+            self.camera.camera,
+            self.model.clone(),
+            TagPoseParams::default(),
+            self.fusion,
+            self.tracking,
+        )
+    }
+}
+
+/// Frames of a segment of a stream (decoded images wait in memory: 64 frames of 1280×720 are
+/// 59 MB); a directory's segments hold file names and are longer.
+const STREAM_SEGMENT: usize = 64;
+const FILE_SEGMENT: usize = 256;
+
+/// One input of `headpose` into `out`. `own_bar`: a progress bar of this input's frames (one
+/// input), else the frames are counted through `tick`.
+#[allow(clippy::too_many_arguments)]
+fn headpose_one(
+    args: &HeadposeArgs,
+    setup: &HeadposeSetup,
+    input: &Path,
+    out: &Path,
+    driver: &str,
+    workers: usize,
+    own_bar: bool,
+    tick: &(dyn Fn(u64) + Sync),
+) -> anyhow::Result<crate::cmd::batch::Done> {
+    let camera = &setup.camera;
+    let size = camera.camera.image_size();
+    let y4m_size_check = |reader_size: (u32, u32), what: &str| -> anyhow::Result<()> {
+        // Every frame of a stream has the header's size: a camera file of another size is
+        // the wrong file, said once before any frame rather than once per frame.
+        if reader_size != (size.width, size.height) {
+            let (w, h) = reader_size;
+            return Err(UsageError(format!(
+                "the y4m {what}'s frames are {w}×{h} px but the camera file {} describes {}×{} px: give the camera file of the camera that recorded the stream",
+                args.camera.display(),
+                size.width,
+                size.height
+            ))
+            .into());
+        }
+        Ok(())
+    };
+    let (source, total, header_fps, segment): (
+        Box<dyn Iterator<Item = QueuedFrame>>,
+        Option<u64>,
+        _,
+        usize,
+    ) = if input.as_os_str() == "-" {
+        let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, std::io::stdin()))
+            .context("reading the y4m stream on standard input (--frames -)")?;
+        y4m_size_check(reader.size(), "stream")?;
+        let rate = reader
+            .frame_rate()
+            .map(|(n, d)| f64::from(n) / f64::from(d));
+        (
+            Box::new(reader.map(QueuedFrame::from)),
+            None,
+            rate,
+            STREAM_SEGMENT,
+        )
+    } else if input.is_file() {
+        let file =
+            std::fs::File::open(input).map_err(|source| gazemap_formats::FormatError::Io {
+                path: input.to_path_buf(),
+                action: "cannot open",
+                source,
+            })?;
+        let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, file))
+            .with_context(|| format!("reading the y4m file {}", input.display()))?;
+        y4m_size_check(reader.size(), "file")?;
+        let rate = reader
+            .frame_rate()
+            .map(|(n, d)| f64::from(n) / f64::from(d));
+        (
+            Box::new(reader.map(QueuedFrame::from)),
+            None,
+            rate,
+            STREAM_SEGMENT,
+        )
+    } else {
+        let dir = ImageDirectory::open(input).context("--frames")?;
+        let files = dir.files().to_vec();
+        let n = files.len() as u64;
+        // One segment per worker when the recording is short, so that every core works.
+        let segment = (files.len().div_ceil(workers.max(1))).clamp(1, FILE_SEGMENT);
+        (
+            Box::new(files.into_iter().enumerate().map(|(i, path)| QueuedFrame {
+                index: i as u64,
+                name: path.display().to_string(),
+                input: FrameInput::File(path),
+            })),
+            Some(n),
+            None,
+            segment,
+        )
+    };
     let fps = args.fps.or(header_fps).unwrap_or(30.0);
     let phase = Phase::from(args.phase);
 
@@ -435,7 +617,7 @@ pub fn headpose(args: &HeadposeArgs) -> anyhow::Result<ExitCode> {
         Some(n) => ProgressBar::new(n),
         None => ProgressBar::new_spinner(),
     };
-    bar.set_draw_target(if std::io::stderr().is_terminal() {
+    bar.set_draw_target(if own_bar && std::io::stderr().is_terminal() {
         ProgressDrawTarget::stderr()
     } else {
         ProgressDrawTarget::hidden()
@@ -453,72 +635,77 @@ pub fn headpose(args: &HeadposeArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let mut records: Vec<FrameRecord> = Vec::new();
     let (mut unreadable, mut missing, mut notes) = (0usize, 0usize, 0usize);
+    let label = if own_bar {
+        String::new()
+    } else {
+        format!("{}: ", input.display())
+    };
     let mut note = |bar: &ProgressBar, text: String| {
         if notes < MAX_NOTES {
-            bar.suspend(|| eprintln!("{text}"));
+            bar.suspend(|| eprintln!("{label}{text}"));
         }
         notes += 1;
     };
-    for frame in source {
-        let time_s = frame.index as f64 / fps;
-        let result = frame
-            .image
-            .and_then(|image| pipeline.process(frame.index, &image));
-        let record = match result {
-            Ok(result) => {
-                if result.estimate.is_missing() {
+    process_in_segments(
+        source,
+        workers,
+        segment,
+        || setup.pipeline(),
+        |(index, name, result)| {
+            let time_s = index as f64 / fps;
+            let record = match result {
+                Ok(result) => {
+                    if result.estimate.is_missing() {
+                        missing += 1;
+                        note(
+                            &bar,
+                            format!(
+                                "note: frame {index} ({name}): {} headband tags found, {} needed: marked missing",
+                                result.estimate.tags_used.len(),
+                                args.min_tags
+                            ),
+                        );
+                    }
+                    frame_record(driver, phase, index, time_s, &result.estimate)
+                }
+                Err(e) => {
+                    unreadable += 1;
                     missing += 1;
-                    note(
-                        &bar,
-                        format!(
-                            "note: frame {} ({}): {} headband tags found, {} needed: marked missing",
-                            frame.index,
-                            frame.name,
-                            result.estimate.tags_used.len(),
-                            args.min_tags
-                        ),
-                    );
+                    note(&bar, format!("error: {e}: frame marked missing"));
+                    FrameRecord {
+                        driver: driver.to_owned(),
+                        phase,
+                        frame: index,
+                        time_s,
+                        target: None,
+                        pose: None,
+                        tags_used: 0,
+                        residual: None,
+                    }
                 }
-                frame_record(&args.driver, phase, frame.index, time_s, &result.estimate)
-            }
-            Err(e) => {
-                unreadable += 1;
-                missing += 1;
-                note(&bar, format!("error: {e}: frame marked missing"));
-                FrameRecord {
-                    driver: args.driver.clone(),
-                    phase,
-                    frame: frame.index,
-                    time_s,
-                    target: None,
-                    pose: None,
-                    tags_used: 0,
-                    residual: None,
-                }
-            }
-        };
-        records.push(record);
-        bar.inc(1);
-    }
+            };
+            records.push(record);
+            bar.inc(1);
+            tick(1);
+        },
+    )
+    .context("setting up the head-pose pipeline")?;
     bar.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
     if notes > MAX_NOTES {
-        eprintln!("… {} more notes not shown", notes - MAX_NOTES);
+        eprintln!("{label}… {} more notes not shown", notes - MAX_NOTES);
     }
     if let Some(labels) = &args.labels {
         records = crate::cmd::video::join_headpose_labels(&records, labels)?;
     }
-    write_frames(&args.out, &records).context("writing the head-pose CSV (--out)")?;
-    eprintln!(
-        "headpose: {} frames ({} with a pose, {missing} missing, {unreadable} unreadable) in {elapsed:.1} s, {:.1} frames/s → {}",
-        records.len(),
-        records.len() - missing,
-        records.len() as f64 / elapsed.max(1e-9),
-        args.out.display()
-    );
-    Ok(if unreadable == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(BAD_INPUT)
+    write_frames(out, &records).context("writing the head-pose CSV")?;
+    Ok(crate::cmd::batch::Done {
+        code: if unreadable == 0 { 0 } else { BAD_INPUT },
+        summary: format!(
+            "{} frames ({} with a pose, {missing} missing, {unreadable} unreadable) in {elapsed:.1} s, {:.1} frames/s",
+            records.len(),
+            records.len() - missing,
+            records.len() as f64 / elapsed.max(1e-9),
+        ),
     })
 }
