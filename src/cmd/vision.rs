@@ -547,7 +547,7 @@ fn headpose_one(
         if reader_size != (size.width, size.height) {
             let (w, h) = reader_size;
             return Err(UsageError(format!(
-                "the y4m {what}'s frames are {w}×{h} px but the camera file {} describes {}×{} px: give the camera file of the camera that recorded the stream",
+                "the frames of the y4m {what} are {w}×{h} px but the camera file {} describes {}×{} px: give the camera file of the camera that recorded the stream",
                 args.camera.display(),
                 size.width,
                 size.height
@@ -583,7 +583,7 @@ fn headpose_one(
             })?;
         let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, file))
             .with_context(|| format!("reading the y4m file {}", input.display()))?;
-        y4m_size_check(reader.size(), "file")?;
+        y4m_size_check(reader.size(), &format!("file {}", input.display()))?;
         let rate = reader
             .frame_rate()
             .map(|(n, d)| f64::from(n) / f64::from(d));
