@@ -74,8 +74,8 @@
 //! # Ok::<(), gazemap_study::StudyError>(())
 //! ```
 
-pub mod driver_state;
 pub mod conformal;
+pub mod driver_state;
 mod error;
 pub mod evaluate;
 pub mod figure;
