@@ -537,3 +537,54 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
         |r| r["calibrating"] == false && (r["missing"] == true || r.get("theta_deg").is_some())
     ));
 }
+
+#[test]
+fn predict_runs_many_recordings_and_reports_a_failing_one_without_stopping() {
+    let (dir, frames) = small_recording();
+    let model = small_model();
+    let fleet = dir.path().join("fleet");
+    for d in ["a", "b"] {
+        std::fs::create_dir_all(fleet.join(d)).unwrap();
+        let text: Vec<&str> = frames.lines().take(201).collect();
+        std::fs::write(fleet.join(d).join("frames.csv"), text.join("\n") + "\n").unwrap();
+    }
+    let out = dir.path().join("gaze");
+    let missing = fleet.join("c/frames.csv");
+    let glob = fleet.join("*/frames.csv");
+    let o = gazemap(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--frames",
+        glob.to_str().unwrap(),
+        missing.to_str().unwrap(),
+        "--normalization",
+        "whole",
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
+    // The missing input is reported by name and the run says so in its exit code (a wrong
+    // path: 2); the two others are written in full, one output each, named after their folder.
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("c/frames.csv"), "{}", stderr(&o));
+    for name in ["a_frames.jsonl", "b_frames.jsonl"] {
+        let text =
+            std::fs::read_to_string(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(text.lines().count(), 200, "{name}: one record per frame");
+    }
+    assert!(!out.join("c_frames.jsonl").exists());
+    // --driver-state belongs to one recording.
+    let o = gazemap(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--frames",
+        glob.to_str().unwrap(),
+        "--driver-state",
+        dir.path().join("state.json").to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--driver-state"), "{}", stderr(&o));
+}

@@ -160,6 +160,29 @@ pub fn jobs(inputs: &[PathBuf], out_dir: &Path, extension: &str) -> anyhow::Resu
     Ok(out)
 }
 
+/// The jobs of a batch command: `--frames` given (paths and glob patterns; standard input is
+/// refused, it is one stream), each writing `<out_dir>/<name>.<extension>`, and no output over
+/// one of the inputs or over a file every job reads (`shared`: a model, a camera file).
+pub fn plan(
+    frames: &[PathBuf],
+    out_dir: &Path,
+    extension: &str,
+    shared: &[&Path],
+) -> anyhow::Result<Vec<Job>> {
+    if frames.iter().any(|f| f.as_os_str() == "-") {
+        return Err(UsageError(
+            "--frames - (standard input) is one stream: give it alone with --out".to_owned(),
+        )
+        .into());
+    }
+    let inputs = expand_inputs(frames)?;
+    let jobs = jobs(&inputs, out_dir, extension)?;
+    for job in &jobs {
+        gazemap_formats::check_output(&job.output, shared)?;
+    }
+    Ok(jobs)
+}
+
 /// What one input's run reports: the exit code it asks for (0, or 2 when some of its records
 /// were bad but the output was written) and a one-line summary.
 #[derive(Debug)]

@@ -984,19 +984,9 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             )
             .into());
         }
-        if args.frames.iter().any(|f| f.as_os_str() == "-") {
-            return Err(UsageError(
-                "--frames - (standard input) is one stream: give it alone with --out".to_owned(),
-            )
-            .into());
-        }
-        let inputs = crate::cmd::batch::expand_inputs(&args.frames)?;
-        let jobs = crate::cmd::batch::jobs(&inputs, out_dir, "jsonl")?;
-        for job in &jobs {
-            let mut inputs: Vec<&Path> = vec![&args.model];
-            inputs.extend(args.calibration.as_deref());
-            gazemap_formats::check_output(&job.output, &inputs)?;
-        }
+        let mut shared: Vec<&Path> = vec![&args.model];
+        shared.extend(args.calibration.as_deref());
+        let jobs = crate::cmd::batch::plan(&args.frames, out_dir, "jsonl", &shared)?;
         return Ok(crate::cmd::batch::run_all(
             "predict",
             &jobs,

@@ -431,17 +431,12 @@ pub fn headpose(args: &HeadposeArgs) -> anyhow::Result<ExitCode> {
         )
         .into());
     }
-    if args.frames.iter().any(|f| f.as_os_str() == "-") {
-        return Err(UsageError(
-            "--frames - (standard input) is one stream: give it alone with --out".to_owned(),
-        )
-        .into());
-    }
-    let inputs = crate::cmd::batch::expand_inputs(&args.frames)?;
-    let jobs = crate::cmd::batch::jobs(&inputs, out_dir, "csv")?;
-    for job in &jobs {
-        gazemap_formats::check_output(&job.output, &[&args.camera, &args.headband])?;
-    }
+    let jobs = crate::cmd::batch::plan(
+        &args.frames,
+        out_dir,
+        "csv",
+        &[&args.camera, &args.headband],
+    )?;
     let workers = args
         .frame_workers
         .unwrap_or(if jobs.len() >= cores { 1 } else { cores });
@@ -561,29 +556,31 @@ fn headpose_one(
         Option<u64>,
         _,
         usize,
-    ) = if input.as_os_str() == "-" {
-        let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, std::io::stdin()))
-            .context("reading the y4m stream on standard input (--frames -)")?;
-        y4m_size_check(reader.size(), "stream")?;
-        let rate = reader
-            .frame_rate()
-            .map(|(n, d)| f64::from(n) / f64::from(d));
-        (
-            Box::new(reader.map(QueuedFrame::from)),
-            None,
-            rate,
-            STREAM_SEGMENT,
-        )
-    } else if input.is_file() {
-        let file =
-            std::fs::File::open(input).map_err(|source| gazemap_formats::FormatError::Io {
-                path: input.to_path_buf(),
-                action: "cannot open",
-                source,
-            })?;
-        let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, file))
-            .with_context(|| format!("reading the y4m file {}", input.display()))?;
-        y4m_size_check(reader.size(), &format!("file {}", input.display()))?;
+    ) = if input.as_os_str() == "-" || input.is_file() {
+        // A y4m stream: standard input or a file.
+        let (source, context, what): (Box<dyn std::io::Read>, String, String) = if input.as_os_str()
+            == "-"
+        {
+            (
+                Box::new(std::io::stdin()),
+                "reading the y4m stream on standard input (--frames -)".to_owned(),
+                "stream".to_owned(),
+            )
+        } else {
+            let file =
+                std::fs::File::open(input).map_err(|source| gazemap_formats::FormatError::Io {
+                    path: input.to_path_buf(),
+                    action: "cannot open",
+                    source,
+                })?;
+            (
+                Box::new(file),
+                format!("reading the y4m file {}", input.display()),
+                format!("file {}", input.display()),
+            )
+        };
+        let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, source)).context(context)?;
+        y4m_size_check(reader.size(), &what)?;
         let rate = reader
             .frame_rate()
             .map(|(n, d)| f64::from(n) / f64::from(d));
