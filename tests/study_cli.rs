@@ -224,23 +224,31 @@ fn no_labelled_frames_is_bad_input() {
 /// The gaze model trained (`gazemap train`) on the small recording, once.
 fn small_model() -> &'static Path {
     static MODEL: OnceLock<PathBuf> = OnceLock::new();
-    MODEL.get_or_init(|| {
-        let (dir, _) = small_recording();
-        let model = dir.path().join("gaze.model");
-        let o = gazemap(&[
-            "train",
-            "--frames",
-            dir.path().join("frames.csv").to_str().unwrap(),
-            "--markers",
-            dir.path().join("markers.json").to_str().unwrap(),
-            "--inducing",
-            "16",
-            "--out",
-            model.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        model
-    })
+    MODEL.get_or_init(|| train_small("gaze.model", &[]))
+}
+
+/// Trains a light model (16 inducing points) on the small recording into `name` beside it,
+/// with `extra` flags of `gazemap train`.
+fn train_small(name: &str, extra: &[&str]) -> PathBuf {
+    let (dir, _) = small_recording();
+    let model = dir.path().join(name);
+    let frames = dir.path().join("frames.csv");
+    let markers = dir.path().join("markers.json");
+    let mut args = vec![
+        "train",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--markers",
+        markers.to_str().unwrap(),
+        "--inducing",
+        "16",
+        "--out",
+        model.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = gazemap(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    model
 }
 
 /// The first 400 frames of the small recording (d01, parked) with a malformed line.
@@ -450,25 +458,15 @@ fn the_paper_preset_runs_in_the_demo_with_a_train_sample() {
 fn road_model() -> &'static Path {
     static MODEL: OnceLock<PathBuf> = OnceLock::new();
     MODEL.get_or_init(|| {
-        let (dir, _) = small_recording();
-        let model = dir.path().join("road.model");
-        let o = gazemap(&[
-            "train",
-            "--frames",
-            dir.path().join("frames.csv").to_str().unwrap(),
-            "--markers",
-            dir.path().join("markers.json").to_str().unwrap(),
-            "--inducing",
-            "16",
-            "--search-frames",
-            "400",
-            "--pose-normalization",
-            "road-anchored",
-            "--out",
-            model.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        model
+        train_small(
+            "road.model",
+            &[
+                "--search-frames",
+                "400",
+                "--pose-normalization",
+                "road-anchored",
+            ],
+        )
     })
 }
 
