@@ -5,8 +5,13 @@
 //! and scored against the drives' truth. Prints a Markdown table and writes JSON beside it.
 //!
 //! ```text
-//! cargo run --release -p gazemap-study --example transfer -- [--held-out 4] [--train-step 1] [--json out.json]
+//! cargo run --release -p gazemap-study --example transfer -- [--held-out 4] [--train-step 1] [--json out.json] [--only NAME,…]
 //! ```
+//!
+//! `--only` keeps the variants whose label (as printed in the first column, e.g.
+//! `road_anchored, running`) contains one of the comma-separated names. The time each variant's
+//! prediction and scoring took is printed to stderr with its cost per frame, so the running
+//! rows against the whole-input rows give the per-frame cost of the streaming state update.
 
 use gazemap_study::transfer::{
     CalibrationSource, TransferVariant, evaluate_transfer, simulate_drives, train_on_protocol,
@@ -23,6 +28,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let held: u32 = value("--held-out").map_or(Ok(4), |v| v.parse())?;
     let train_step: usize = value("--train-step").map_or(Ok(1), |v| v.parse())?;
     let json_path = value("--json");
+    let only: Option<Vec<String>> =
+        value("--only").map(|v| v.split(',').map(|s| s.trim().to_owned()).collect());
     let config = Config::from_toml_str("", "default")?;
     let study = simulate(&config)?;
     let records: Vec<_> = study.frames().cloned().collect();
@@ -66,6 +73,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for v in variants {
+        if let Some(only) = &only
+            && !only.iter().any(|o| v.label().contains(o.as_str()))
+        {
+            continue;
+        }
         // Eq. 1 and the calibration segment train the same model.
         let train_method = if v.method == PoseNormalization::Calibration {
             PoseNormalization::Eq1
@@ -82,6 +94,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             slot.insert(m);
         }
         let model = &models[&train_method];
+        let t = std::time::Instant::now();
         let r = evaluate_transfer(
             model,
             &records,
@@ -91,6 +104,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             gazemap_study::pose_norm::DEFAULT_WARMUP_S,
         )?;
         let p = &r.pooled;
+        let took = t.elapsed();
+        eprintln!(
+            "{}: predicted and scored in {:.2?} ({:.1} µs per predicted frame)",
+            v.label(),
+            took,
+            1e6 * took.as_secs_f64() / p.predicted_frames.max(1) as f64
+        );
         let (b, s, c) = (p.road.bias(), p.road.spread(), p.coverage());
         println!(
             "| {} | {:+.1}, {:+.1} | {:.1}, {:.1} | {:.1} / {:.1} / {:.1} | {:.2} | {:.2} | {} of {} |",

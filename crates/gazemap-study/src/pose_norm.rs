@@ -108,6 +108,9 @@ pub const ROAD_BIN_DEG: f64 = 0.25;
 pub const ROAD_BANDWIDTH_DEG: f64 = 2.0;
 /// Number of fullest cells mean shift starts from.
 pub const ROAD_STARTS: usize = 4;
+/// In a stream ([`RoadPoseEstimator::track`]): the most frames between two full searches of the
+/// road pose; in between, the mode found last is followed by mean shift from where it was.
+pub const ROAD_SEARCH_EVERY: u64 = 1024;
 /// Default minimum of driving (seconds with a head pose) before a road-anchored or offset
 /// normalization stops calibrating in a stream.
 pub const DEFAULT_WARMUP_S: f64 = 30.0;
@@ -126,6 +129,9 @@ struct Cell {
 pub struct RoadPoseEstimator {
     cells: BTreeMap<(i32, i32), Cell>,
     frames: u64,
+    /// Streams only: the road pose [`RoadPoseEstimator::track`] follows, and the frame count at
+    /// which its next full search is due.
+    tracked: Option<(RoadPose, u64)>,
 }
 
 /// The serialized form: cells as `[yaw_bin, pitch_bin, count, [sums]]`, in key order.
@@ -135,6 +141,21 @@ struct EstimatorFile {
     bin_deg: f64,
     frames: u64,
     cells: Vec<(i32, i32, u64, [f64; 6])>,
+    /// A stream's tracked road pose (absent in states written by whole-input runs and by
+    /// earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tracked: Option<TrackedFile>,
+}
+
+/// The serialized tracked road pose: the pose, its support, the frames it was found at and the
+/// frame count of the next full search.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrackedFile {
+    pose: [f64; 6],
+    support: f64,
+    frames: u64,
+    next_search: u64,
 }
 
 impl From<RoadPoseEstimator> for EstimatorFile {
@@ -147,6 +168,12 @@ impl From<RoadPoseEstimator> for EstimatorFile {
                 .into_iter()
                 .map(|((y, p), c)| (y, p, c.n, c.sum))
                 .collect(),
+            tracked: e.tracked.map(|(r, next_search)| TrackedFile {
+                pose: r.pose,
+                support: r.support,
+                frames: r.frames,
+                next_search,
+            }),
         }
     }
 }
@@ -177,9 +204,27 @@ impl TryFrom<EstimatorFile> for RoadPoseEstimator {
                 f.frames
             ));
         }
+        let tracked = match f.tracked {
+            Some(t) => {
+                if t.pose.iter().chain([&t.support]).any(|v| !v.is_finite()) || t.frames > f.frames
+                {
+                    return Err("the tracked road pose is not finite or ahead of the cells".into());
+                }
+                Some((
+                    RoadPose {
+                        pose: t.pose,
+                        support: t.support,
+                        frames: t.frames,
+                    },
+                    t.next_search,
+                ))
+            }
+            None => None,
+        };
         Ok(Self {
             cells,
             frames: f.frames,
+            tracked,
         })
     }
 }
@@ -273,24 +318,10 @@ impl RoadPoseEstimator {
             starts.insert(at, (k, c));
             starts.truncate(ROAD_STARTS);
         }
-        let tol = 1e-3 * ROAD_BANDWIDTH_DEG.to_radians();
         let mut best: Option<(f64, [f64; 6])> = None;
         for (_, c) in starts {
             let n = c.n as f64;
-            let (mut yaw, mut pitch) = (c.sum[YAW] / n, c.sum[PITCH] / n);
-            let mut at = self.window(yaw, pitch);
-            for _ in 0..100 {
-                let (wn, ws) = at;
-                let (ny, np) = (ws[YAW] / wn, ws[PITCH] / wn);
-                let step = (ny - yaw).hypot(np - pitch);
-                yaw = ny;
-                pitch = np;
-                at = self.window(yaw, pitch);
-                if step < tol {
-                    break;
-                }
-            }
-            let (wn, ws) = at;
+            let (wn, ws) = self.climb(c.sum[YAW] / n, c.sum[PITCH] / n);
             if best.is_none_or(|(b, _)| wn > b) {
                 best = Some((wn, ws.map(|s| s / wn)));
             }
@@ -300,6 +331,78 @@ impl RoadPoseEstimator {
             support,
             frames: self.frames,
         })
+    }
+
+    /// Mean shift from (yaw, pitch) until a step is below 10⁻³ of the bandwidth (at most 100
+    /// steps): the kernel-weighted sums at the converged point.
+    fn climb(&self, mut yaw: f64, mut pitch: f64) -> (f64, [f64; 6]) {
+        let tol = 1e-3 * ROAD_BANDWIDTH_DEG.to_radians();
+        let mut at = self.window(yaw, pitch);
+        for _ in 0..100 {
+            let (wn, ws) = at;
+            if wn <= 0.0 {
+                break;
+            }
+            let (ny, np) = (ws[YAW] / wn, ws[PITCH] / wn);
+            let step = (ny - yaw).hypot(np - pitch);
+            yaw = ny;
+            pitch = np;
+            at = self.window(yaw, pitch);
+            if step < tol {
+                break;
+            }
+        }
+        at
+    }
+
+    /// The road pose for a stream, after each [`RoadPoseEstimator::push`]: a full search
+    /// ([`RoadPoseEstimator::estimate`]) at the 1st, 2nd, 4th, 8th, … frame and then every
+    /// [`ROAD_SEARCH_EVERY`] frames; in between, mean shift from the pose found last, which
+    /// the one new frame moves by little, so it converges in a step or two. A full search costs
+    /// a few milliseconds (four starts, up to 100 kernel windows each); following costs one or
+    /// two windows. The mode followed is the full search's to within the mean shift's
+    /// tolerance while it stays the densest; a denser mode elsewhere is taken at the next full
+    /// search. `None` before the first pose.
+    pub fn track(&mut self) -> Option<RoadPose> {
+        if self.frames == 0 {
+            return None;
+        }
+        let road = match self.tracked {
+            Some((last, next_search)) if self.frames < next_search => {
+                let (wn, ws) = self.climb(last.pose[YAW], last.pose[PITCH]);
+                if wn > 0.0 {
+                    self.tracked = Some((
+                        RoadPose {
+                            pose: ws.map(|s| s / wn),
+                            support: wn,
+                            frames: self.frames,
+                        },
+                        next_search,
+                    ));
+                    return self.tracked.map(|(r, _)| r);
+                }
+                // No frame left under the kernel (cannot happen with counts that only grow):
+                // search.
+                self.estimate()?
+            }
+            _ => self.estimate()?,
+        };
+        let next_search = self.frames + self.frames.min(ROAD_SEARCH_EVERY);
+        self.tracked = Some((road, next_search));
+        Some(road)
+    }
+
+    /// The road pose [`RoadPoseEstimator::track`] gave last, if it ran since the last push.
+    pub fn tracked(&self) -> Option<RoadPose> {
+        self.tracked
+            .filter(|(r, _)| r.frames == self.frames)
+            .map(|(r, _)| r)
+    }
+
+    /// Whether two estimators hold the same cells (the state of the road pose, whatever was
+    /// tracked in a stream).
+    pub fn same_cells(&self, other: &RoadPoseEstimator) -> bool {
+        self.frames == other.frames && self.cells == other.cells
     }
 }
 
@@ -425,6 +528,51 @@ mod tests {
 
     fn pose(x: [f64; 6]) -> HeadPose {
         HeadPose::from_array(x)
+    }
+
+    /// A stream's road pose ([`RoadPoseEstimator::track`]) is the full search's at every
+    /// search frame (1, 2, 4, …, then every [`ROAD_SEARCH_EVERY`]) and within the mean shift's
+    /// tolerance of it in between, on a drive-like sequence: the road ahead at (yaw, pitch) =
+    /// (−3°, 2°) with 2° of spread, and a glance 10–60° away every few seconds.
+    #[test]
+    fn tracking_follows_the_full_search_within_the_mean_shift_tolerance() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut e = RoadPoseEstimator::default();
+        let mut away = 0;
+        let (mut searched, mut compared) = (0, 0);
+        for k in 1..=2_600u64 {
+            if away == 0 && rng.random::<f64>() < 0.01 {
+                away = rng.random_range(10..40);
+            }
+            let (dy, dp) = if away > 0 {
+                away -= 1;
+                (rng.random_range(10.0..60.0), -15.0)
+            } else {
+                (0.0, 0.0)
+            };
+            let g = |s: f64, rng: &mut ChaCha8Rng| s * (rng.random::<f64>() - 0.5) * 3.46;
+            let (yaw, pitch) = (-3.0 + dy + g(2.0, &mut rng), 2.0 + dp + g(2.0, &mut rng));
+            e.push(&pose([0.0, 0.0, 0.7, pitch.to_radians(), yaw.to_radians(), 0.0]));
+            let tracked = e.track().unwrap();
+            assert_eq!(e.tracked(), Some(tracked));
+            if k.is_power_of_two() || k % ROAD_SEARCH_EVERY == 0 {
+                assert_eq!(tracked, e.estimate().unwrap(), "frame {k}: a full search");
+                searched += 1;
+            } else if k % 97 == 0 {
+                let full = e.estimate().unwrap();
+                for i in [YAW, PITCH] {
+                    let d = (tracked.pose[i] - full.pose[i]).abs();
+                    assert!(d < 2e-4, "frame {k}, parameter {i}: off by {d} rad");
+                }
+                compared += 1;
+            }
+        }
+        assert_eq!((searched, compared > 20), (12, true));
+        // The tracked pose travels in the state file and comes back.
+        let back: RoadPoseEstimator =
+            serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
+        assert_eq!(back, e);
+        assert_eq!(back.tracked(), e.tracked());
     }
 
     #[test]

@@ -665,6 +665,14 @@ impl StreamPredictor<'_> {
             state.calibration = Some(c);
         }
         state.push(r, selected, range);
+        // A stream follows the road pose frame by frame (a full search only now and then);
+        // the whole input estimates it once, at the end.
+        if method.uses_road_pose()
+            && matches!(self.options.normalization, Normalization::Running { .. })
+            && state.road.tracked().is_none()
+        {
+            state.road.track();
+        }
     }
 
     /// The statistics a driver's state gives now, or why there are none.
@@ -675,7 +683,13 @@ impl StreamPredictor<'_> {
         match self.method {
             PoseNormalization::Eq1 => (state.running.stats(), Some(NO_RUNNING_STATS.to_owned())),
             PoseNormalization::RoadAnchored | PoseNormalization::Offset => (
-                state.road.estimate().and_then(|road| {
+                match self.options.normalization {
+                    Normalization::Running { .. } => {
+                        state.road.tracked().or_else(|| state.road.estimate())
+                    }
+                    Normalization::Whole => state.road.estimate(),
+                }
+                .and_then(|road| {
                     road_stats(self.method, &road, self.model.pose_scale().get(&key.1))
                 }),
                 Some(format!(

@@ -326,7 +326,20 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
         );
         let whole = run_with(model, Normalization::Whole, setup(), &frames);
         assert_eq!(running.0.len(), frames.len());
-        assert_eq!(running.1, whole.1, "the same state at the end");
+        // The same state at the end (the cells; the stream also kept the pose it tracked).
+        assert_eq!(running.1.len(), whole.1.len());
+        for ((kr, r), (kw, w)) in running.1.iter().zip(&whole.1) {
+            assert_eq!(kr, kw);
+            assert!(
+                r.road.same_cells(&w.road),
+                "{kr:?}: the same road-pose cells"
+            );
+            assert!(r.road.tracked().is_some() && w.road.tracked().is_none());
+            assert_eq!(
+                (r.seconds, r.last_time_s, &r.running, &r.calibration),
+                (w.seconds, w.last_time_s, &w.running, &w.calibration)
+            );
+        }
         // Running: emitted at once, in order, the first 10 s calibrating.
         let t0 = frames[first_posed(&frames)].time_s;
         let mut last_posed = t0;
@@ -343,11 +356,25 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
             );
         }
         assert!(whole.0.iter().all(|f| !f.calibrating));
+        // The stream follows the road pose by mean shift from the last one between full
+        // searches: at the end it is the whole input's to within the mean shift's tolerance
+        // (10⁻³ of the 2° bandwidth, about 3.5e-5 rad; in the input, divided by the scale).
         let (xr, dr) = predicted(&running.0[last]);
         let (xw, dw) = predicted(&whole.0[last]);
-        assert_eq!(xr, xw, "{method:?}: the last frame's input");
+        let scale = match method {
+            PoseNormalization::RoadAnchored => model.pose_scale()[&Phase::Driving],
+            _ => [1.0; 6],
+        };
+        for k in 0..6 {
+            assert_close(
+                &format!("{method:?}: the last frame's input {k}"),
+                xr[k] * scale[k],
+                xw[k] * scale[k],
+                2e-4,
+            );
+        }
         for k in 0..4 {
-            assert_close("last frame's distribution", dr[k], dw[k], 1e-9);
+            assert_close("last frame's distribution", dr[k], dw[k], 1e-3);
         }
         // An early frame was normalized with the road pose of the frames so far, not the end's.
         let first = first_posed(&frames);
