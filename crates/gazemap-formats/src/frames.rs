@@ -406,50 +406,64 @@ impl<W: Write> FramesWriter<W> {
 
     /// Writes one record. Floats are written with the shortest text that reads back exactly.
     pub fn write(&mut self, r: &FrameRecord) -> std::io::Result<()> {
-        let line = &mut self.line;
-        line.clear();
-        push_text_field(line, &r.driver);
-        line.push(b',');
-        line.extend_from_slice(r.phase.as_str().as_bytes());
-        line.push(b',');
-        line.extend_from_slice(self.ints.format(r.frame).as_bytes());
-        line.push(b',');
-        push_float(line, &mut self.floats, r.time_s);
-        line.push(b',');
-        if let Some(t) = r.target {
-            line.extend_from_slice(self.ints.format(t).as_bytes());
-        }
-        match &r.pose {
-            Some(p) => {
-                let [pitch, yaw, roll] = p.angles.to_degrees();
-                for v in [
-                    p.position_m.x,
-                    p.position_m.y,
-                    p.position_m.z,
-                    pitch,
-                    yaw,
-                    roll,
-                ] {
-                    line.push(b',');
-                    push_float(line, &mut self.floats, v);
-                }
-            }
-            None => line.extend_from_slice(b",,,,,,"),
-        }
-        line.push(b',');
-        line.extend_from_slice(self.ints.format(r.tags_used).as_bytes());
-        line.push(b',');
-        if let Some(v) = r.residual {
-            push_float(line, &mut self.floats, v.to_degrees());
-        }
-        line.extend_from_slice(if r.is_missing() { b",1\n" } else { b",0\n" });
-        self.out.write_all(line)
+        self.line.clear();
+        push_record(&mut self.line, &mut self.floats, &mut self.ints, r);
+        self.out.write_all(&self.line)
+    }
+
+    /// Writes rows already formatted by [`push_record`] (whole lines).
+    fn write_formatted(&mut self, lines: &[u8]) -> std::io::Result<()> {
+        self.out.write_all(lines)
     }
 
     /// Flushes and returns the writer.
     pub fn finish(self) -> std::io::Result<W> {
         self.out.into_inner().map_err(|e| e.into_error())
     }
+}
+
+/// Appends one record's CSV line (with its line break) to `line`.
+fn push_record(
+    line: &mut Vec<u8>,
+    floats: &mut ryu::Buffer,
+    ints: &mut itoa::Buffer,
+    r: &FrameRecord,
+) {
+    push_text_field(line, &r.driver);
+    line.push(b',');
+    line.extend_from_slice(r.phase.as_str().as_bytes());
+    line.push(b',');
+    line.extend_from_slice(ints.format(r.frame).as_bytes());
+    line.push(b',');
+    push_float(line, floats, r.time_s);
+    line.push(b',');
+    if let Some(t) = r.target {
+        line.extend_from_slice(ints.format(t).as_bytes());
+    }
+    match &r.pose {
+        Some(p) => {
+            let [pitch, yaw, roll] = p.angles.to_degrees();
+            for v in [
+                p.position_m.x,
+                p.position_m.y,
+                p.position_m.z,
+                pitch,
+                yaw,
+                roll,
+            ] {
+                line.push(b',');
+                push_float(line, floats, v);
+            }
+        }
+        None => line.extend_from_slice(b",,,,,,"),
+    }
+    line.push(b',');
+    line.extend_from_slice(ints.format(r.tags_used).as_bytes());
+    line.push(b',');
+    if let Some(v) = r.residual {
+        push_float(line, floats, v.to_degrees());
+    }
+    line.extend_from_slice(if r.is_missing() { b",1\n" } else { b",0\n" });
 }
 
 /// Appends `v` as `f64`'s `Display` writes it (shortest round-trip digits, no exponent), through
@@ -491,17 +505,43 @@ fn push_text_field(line: &mut Vec<u8>, text: &str) {
     }
 }
 
-/// Writes a whole frames file atomically.
+/// Writes a whole frames file atomically. The rows are formatted in parallel (rayon), a window
+/// of [`WRITE_WINDOW`] records at a time in chunks of [`WRITE_CHUNK`], and written in order:
+/// the same bytes as [`FramesWriter::write`] row by row, at about the cores' multiple of its
+/// speed (the formatting of the floats is most of an import's writing).
 pub fn write_frames<'a>(
     path: &Path,
     records: impl IntoIterator<Item = &'a FrameRecord>,
 ) -> Result<(), FormatError> {
+    use rayon::prelude::*;
     atomic::write_atomic(path, |out| {
         let mut w = FramesWriter::new(out).map_err(atomic::write_error(path))?;
-        for r in records {
-            w.write(r).map_err(atomic::write_error(path))?;
+        let mut records = records.into_iter().peekable();
+        let mut window: Vec<&FrameRecord> = Vec::with_capacity(WRITE_WINDOW);
+        while records.peek().is_some() {
+            window.clear();
+            window.extend(records.by_ref().take(WRITE_WINDOW));
+            let chunks: Vec<Vec<u8>> = window
+                .par_chunks(WRITE_CHUNK)
+                .map(|chunk| {
+                    let (mut floats, mut ints) = (ryu::Buffer::new(), itoa::Buffer::new());
+                    let mut text = Vec::with_capacity(96 * chunk.len());
+                    for r in chunk {
+                        push_record(&mut text, &mut floats, &mut ints, r);
+                    }
+                    text
+                })
+                .collect();
+            for text in &chunks {
+                w.write_formatted(text).map_err(atomic::write_error(path))?;
+            }
         }
         w.finish().map_err(atomic::write_error(path))?;
         Ok(())
     })
 }
+
+/// Records [`write_frames`] formats before it writes (bounds its memory: about 100 bytes each).
+const WRITE_WINDOW: usize = 1 << 16;
+/// Records one parallel task of [`write_frames`] formats.
+const WRITE_CHUNK: usize = 4096;

@@ -506,3 +506,36 @@ proptest! {
         prop_assert!(fast.starts_with(header.as_bytes()) && reference.starts_with(header.as_bytes()));
     }
 }
+
+/// `write_frames` formats in parallel windows and chunks: over chunk and window boundaries
+/// (and a last partial window) it writes the bytes `FramesWriter::write` writes row by row.
+#[test]
+fn write_frames_in_parallel_writes_what_the_row_writer_writes() {
+    let records: Vec<FrameRecord> = (0..70_001u64)
+        .map(|k| FrameRecord {
+            driver: if k % 7 == 0 { "d,\"1\"".into() } else { "d02".into() },
+            phase: if k % 2 == 0 { Phase::Parked } else { Phase::Driving },
+            frame: k,
+            time_s: k as f64 / 30.0,
+            target: (k % 5 != 0).then_some(1 + (k % 21) as u32),
+            pose: (k % 11 != 0).then(|| {
+                let t = k as f64 * 1e-3;
+                HeadPose::new(
+                    Vector3::new(t.sin() * 0.1, -0.02, 0.7 + t.cos() * 0.01),
+                    EulerAngles::from_degrees(10.0 * t.sin(), -30.0 * t.cos(), 2.0 * t),
+                )
+            }),
+            tags_used: (k % 4) as u32,
+            residual: (k % 3 == 0).then_some(k as f64 * 1e-7),
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.csv");
+    write_frames(&path, &records).unwrap();
+    let mut w = FramesWriter::new(Vec::new()).unwrap();
+    for r in &records {
+        w.write(r).unwrap();
+    }
+    let rows = w.finish().unwrap();
+    assert!(std::fs::read(&path).unwrap() == rows, "the same bytes");
+}

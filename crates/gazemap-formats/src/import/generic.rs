@@ -10,7 +10,9 @@ use std::io::Read;
 use std::path::Path;
 
 use crate::import::convention::Convention;
-use crate::import::{CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index};
+use crate::import::{
+    CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index, record_line,
+};
 use crate::{FormatError, FrameRecord, atomic};
 
 const NAMES: [&str; 10] = [
@@ -63,84 +65,87 @@ impl<R: Read> GenericReader<R> {
             options,
         })
     }
+}
 
-    fn parse(&self) -> TrackerRow {
-        let f = Fields {
-            path: &self.rows.path,
-            line: self.rows.line(),
-            record: &self.rows.record,
-            index: &self.index,
-            names: &NAMES,
-        };
-        let frame = match f.index_value(0) {
-            Ok(v) => v,
-            Err(error) => return TrackerRow::Rejected { frame: None, error },
-        };
-        let rejected = |error| TrackerRow::Rejected {
-            frame: Some(frame),
-            error,
-        };
-        let time_s = if f.has(TIME) {
-            match f.finite(TIME) {
-                Ok(t) => Some(t),
+/// One record of a generic CSV.
+fn parse(
+    path: &Path,
+    index: &[Option<usize>],
+    options: &GenericOptions,
+    record: &csv::StringRecord,
+) -> TrackerRow {
+    let f = Fields {
+        path,
+        line: record_line(record),
+        record,
+        index,
+        names: &NAMES,
+    };
+    let frame = match f.index_value(0) {
+        Ok(v) => v,
+        Err(error) => return TrackerRow::Rejected { frame: None, error },
+    };
+    let rejected = |error| TrackerRow::Rejected {
+        frame: Some(frame),
+        error,
+    };
+    let time_s = if f.has(TIME) {
+        match f.finite(TIME) {
+            Ok(t) => Some(t),
+            Err(e) => return rejected(e),
+        }
+    } else {
+        None
+    };
+    let missing = if f.has(MISSING) {
+        match f.text(MISSING) {
+            "0" | "false" | "" => false,
+            "1" | "true" => true,
+            _ => return rejected(f.bad(MISSING, "must be 0 or 1 (or false/true)")),
+        }
+    } else {
+        false
+    };
+    let confidence = if f.has(CONFIDENCE) && !f.text(CONFIDENCE).is_empty() {
+        match f.finite(CONFIDENCE) {
+            Ok(c) => Some(c),
+            Err(e) => return rejected(e),
+        }
+    } else {
+        None
+    };
+    let pose = if missing {
+        Err(MissingReason::Failed)
+    } else if let (Some(c), Some(min)) = (confidence, options.min_confidence)
+        && c < min
+    {
+        Err(MissingReason::LowConfidence(c))
+    } else {
+        let mut v = [0.0; 6];
+        for (k, slot) in v.iter_mut().enumerate() {
+            match f.finite(k + 1) {
+                Ok(x) => *slot = x,
                 Err(e) => return rejected(e),
             }
-        } else {
-            None
-        };
-        let missing = if f.has(MISSING) {
-            match f.text(MISSING) {
-                "0" | "false" | "" => false,
-                "1" | "true" => true,
-                _ => return rejected(f.bad(MISSING, "must be 0 or 1 (or false/true)")),
-            }
-        } else {
-            false
-        };
-        let confidence = if f.has(CONFIDENCE) && !f.text(CONFIDENCE).is_empty() {
-            match f.finite(CONFIDENCE) {
-                Ok(c) => Some(c),
-                Err(e) => return rejected(e),
-            }
-        } else {
-            None
-        };
-        let pose = if missing {
-            Err(MissingReason::Failed)
-        } else if let (Some(c), Some(min)) = (confidence, self.options.min_confidence)
-            && c < min
-        {
-            Err(MissingReason::LowConfidence(c))
-        } else {
-            let mut v = [0.0; 6];
-            for (k, slot) in v.iter_mut().enumerate() {
-                match f.finite(k + 1) {
-                    Ok(x) => *slot = x,
-                    Err(e) => return rejected(e),
-                }
-            }
-            Ok(self
-                .options
-                .convention
-                .camera_from_head([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
-        };
-        TrackerRow::Frame(TrackerFrame {
-            frame,
-            time_s,
-            pose,
-        })
-    }
+        }
+        Ok(options
+            .convention
+            .camera_from_head([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
+    };
+    TrackerRow::Frame(TrackerFrame {
+        frame,
+        time_s,
+        pose,
+    })
 }
 
 impl<R: Read> Iterator for GenericReader<R> {
     type Item = Result<TrackerRow, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        match self.rows.next_record()? {
-            Ok(()) => Some(Ok(self.parse())),
-            Err(e @ FormatError::Io { .. }) => Some(Err(e)),
-            Err(error) => Some(Ok(TrackerRow::Rejected { frame: None, error })),
-        }
+        let (index, options) = (&self.index, &self.options);
+        self.rows
+            .next_parsed(|path, record| parse(path, index, options, record))
     }
 }
 
@@ -213,6 +218,57 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    /// Records are parsed in parallel batches ([`crate::import::CsvRows`]): across batch
+    /// boundaries the rows keep their order, a malformed field and a record the CSV reader
+    /// rejects are reported at their lines, and the frames after them are kept; an
+    /// out-of-order frame and a repeated one (the indices stop increasing) are sorted and
+    /// counted as before.
+    #[test]
+    fn batches_keep_the_order_and_the_lines_of_rejected_records() {
+        let mut text = String::from("frame,tx,ty,tz,rx,ry,rz\n");
+        for k in 0..20_000u64 {
+            match k {
+                8_191 => text.push_str("8191,0,0,0.7,x,0,0\n"),
+                8_192 => text.push_str("8192,0,0\n"),
+                16_000 => text.push_str("15999,0,0,0.7,1,2,3\n"),
+                _ => text.push_str(&format!("{k},0,0,0.7,{},0,0\n", k % 90)),
+            }
+        }
+        text.push_str("16000,0,0,0.7,1,2,3\n");
+        let out = import(&text, Convention::GAZEMAP);
+        let s = &out.summary;
+        assert_eq!((s.read, s.rejected, s.duplicates), (20_001, 2, 1));
+        // Line 8193 holds frame 8191 (header on line 1): a bad field, its frame kept missing;
+        // line 8194 is short, so its frame is unknown.
+        assert!(
+            out.errors[0].to_string().contains("g.csv:8193:"),
+            "{}",
+            out.errors[0]
+        );
+        assert!(
+            out.errors[1].to_string().contains("8194"),
+            "{}",
+            out.errors[1]
+        );
+        assert_eq!(out.records.len(), 19_999);
+        assert!(out.records.windows(2).all(|w| w[0].frame < w[1].frame));
+        assert!(out.records[8_191].pose.is_none() && out.records[8_191].frame == 8_191);
+        // Frame 8192 is gone (its record unreadable): from there, frame f is record f − 1.
+        assert_eq!(out.records[8_192].frame, 8_193);
+        let (first, last) = (&out.records[15_998], &out.records[15_999]);
+        assert_eq!((first.frame, last.frame), (15_999, 16_000));
+        let pitch = first.pose.unwrap().angles.to_degrees()[0];
+        assert!(
+            (pitch - 69.0).abs() < 1e-9,
+            "the first frame 15999 kept: {pitch}"
+        );
+        let roll = last.pose.unwrap().angles.to_degrees()[2];
+        assert!(
+            (roll - 3.0).abs() < 1e-9,
+            "frame 16000, from the end: {roll}"
+        );
     }
 
     /// gazemap's own convention through the generic reader is the identity.

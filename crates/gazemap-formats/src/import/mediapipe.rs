@@ -13,6 +13,7 @@
 //! person's left, y up, z out of the face (the nose tip at z ≈ +7.6 cm); its origin lies inside
 //! the head, about 7.6 cm behind the nose tip. Derivation: `docs/conventions.md`.
 
+use std::collections::VecDeque;
 use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 
@@ -21,7 +22,10 @@ use nalgebra::{Matrix3, Matrix4};
 use crate::FormatError;
 use crate::error::Location;
 use crate::import::convention::{AngleUnit, Axes, Convention, EulerOrder, LengthUnit};
-use crate::import::{CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index};
+use crate::import::{
+    CsvRows, Fields, MissingReason, PARSE_BATCH, TrackerFrame, TrackerRow, column_index,
+    record_line,
+};
 
 /// MediaPipe's convention: centimetres, OpenGL camera axes, canonical face model axes
 /// (`x-left,y-up,z-forward`). The Euler order is unused (the input is a matrix).
@@ -88,6 +92,21 @@ pub struct MediaPipeJsonlReader<R: BufRead> {
     layout: FlatLayout,
     buffer: String,
     done: bool,
+    /// Rows parsed and not yet handed out (lines are parsed in parallel batches).
+    ready: VecDeque<Result<TrackerRow, FormatError>>,
+}
+
+/// A line read, to parse, or what it already gave (a line that is not UTF-8, a read error).
+enum Slot {
+    Text(u64, String),
+    Done(Result<TrackerRow, FormatError>),
+}
+
+/// What parsing one line needs: where it is, and the flat-matrix layout.
+struct LineContext<'a> {
+    path: &'a Path,
+    line: u64,
+    layout: FlatLayout,
 }
 
 impl<R: BufRead> MediaPipeJsonlReader<R> {
@@ -100,12 +119,71 @@ impl<R: BufRead> MediaPipeJsonlReader<R> {
             layout,
             buffer: String::new(),
             done: false,
+            ready: VecDeque::new(),
         }
     }
 
+    /// Reads up to [`PARSE_BATCH`] lines and parses them in parallel, in order, into `ready`.
+    fn fill(&mut self) {
+        use rayon::prelude::*;
+        let mut slots = Vec::new();
+        while slots.len() < PARSE_BATCH && !self.done {
+            self.buffer.clear();
+            match self.reader.read_line(&mut self.buffer) {
+                Ok(0) => self.done = true,
+                Ok(_) => {
+                    self.line += 1;
+                    let text = self.buffer.trim();
+                    if !text.is_empty() {
+                        slots.push(Slot::Text(self.line, text.to_owned()));
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                    self.line += 1;
+                    // Not UTF-8: skip to the end of the line and go on.
+                    let mut skip = Vec::new();
+                    let _ = self.reader.read_until(b'\n', &mut skip);
+                    let at = self.context(self.line);
+                    slots.push(Slot::Done(Ok(TrackerRow::Rejected {
+                        frame: None,
+                        error: at.json_error(None, "the line is not valid UTF-8".into()),
+                    })));
+                }
+                Err(source) => {
+                    self.done = true;
+                    slots.push(Slot::Done(Err(FormatError::Io {
+                        path: self.path.clone(),
+                        action: "cannot read",
+                        source,
+                    })));
+                }
+            }
+        }
+        let (path, layout) = (self.path.as_path(), self.layout);
+        let parsed: Vec<_> = slots
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|slot| match slot {
+                Slot::Text(line, text) => Ok(LineContext { path, line, layout }.parse(&text)),
+                Slot::Done(row) => row,
+            })
+            .collect();
+        self.ready.extend(parsed);
+    }
+
+    fn context(&self, line: u64) -> LineContext<'_> {
+        LineContext {
+            path: &self.path,
+            line,
+            layout: self.layout,
+        }
+    }
+}
+
+impl LineContext<'_> {
     fn json_error(&self, column: Option<u64>, message: String) -> FormatError {
         FormatError::Json {
-            path: self.path.clone(),
+            path: self.path.to_path_buf(),
             at: Location {
                 line: self.line,
                 column,
@@ -226,45 +304,10 @@ impl<R: BufRead> Iterator for MediaPipeJsonlReader<R> {
     type Item = Result<TrackerRow, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            if self.done {
-                return None;
-            }
-            self.buffer.clear();
-            match self.reader.read_line(&mut self.buffer) {
-                Ok(0) => {
-                    self.done = true;
-                    return None;
-                }
-                Ok(_) => {
-                    self.line += 1;
-                    let text = self.buffer.trim();
-                    if text.is_empty() {
-                        continue;
-                    }
-                    let text = text.to_owned();
-                    return Some(Ok(self.parse(&text)));
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
-                    self.line += 1;
-                    // Not UTF-8: skip to the end of the line and go on.
-                    let mut skip = Vec::new();
-                    let _ = self.reader.read_until(b'\n', &mut skip);
-                    return Some(Ok(TrackerRow::Rejected {
-                        frame: None,
-                        error: self.json_error(None, "the line is not valid UTF-8".into()),
-                    }));
-                }
-                Err(source) => {
-                    self.done = true;
-                    return Some(Err(FormatError::Io {
-                        path: self.path.clone(),
-                        action: "cannot read",
-                        source,
-                    }));
-                }
-            }
+        if self.ready.is_empty() && !self.done {
+            self.fill();
         }
+        self.ready.pop_front()
     }
 }
 
@@ -304,63 +347,62 @@ impl<R: Read> MediaPipeCsvReader<R> {
         let index = column_index(path, &header, &CSV_NAMES[..17], &CSV_NAMES[17..], false)?;
         Ok(Self { rows, index })
     }
+}
 
-    fn parse(&self) -> TrackerRow {
-        let f = Fields {
-            path: &self.rows.path,
-            line: self.rows.line(),
-            record: &self.rows.record,
-            index: &self.index,
-            names: &CSV_NAMES,
-        };
-        let frame = match f.index_value(0) {
-            Ok(v) => v,
-            Err(error) => return TrackerRow::Rejected { frame: None, error },
-        };
-        let rejected = |error| TrackerRow::Rejected {
-            frame: Some(frame),
-            error,
-        };
-        let time_s = if f.has(17) && !f.text(17).is_empty() {
-            match f.finite(17) {
-                Ok(t) => Some(t / 1000.0),
+/// One record of a MediaPipe matrices CSV.
+fn parse_csv(path: &Path, index: &[Option<usize>], record: &csv::StringRecord) -> TrackerRow {
+    let f = Fields {
+        path,
+        line: record_line(record),
+        record,
+        index,
+        names: &CSV_NAMES,
+    };
+    let frame = match f.index_value(0) {
+        Ok(v) => v,
+        Err(error) => return TrackerRow::Rejected { frame: None, error },
+    };
+    let rejected = |error| TrackerRow::Rejected {
+        frame: Some(frame),
+        error,
+    };
+    let time_s = if f.has(17) && !f.text(17).is_empty() {
+        match f.finite(17) {
+            Ok(t) => Some(t / 1000.0),
+            Err(e) => return rejected(e),
+        }
+    } else {
+        None
+    };
+    let pose = if (1..17).all(|k| f.text(k).is_empty()) {
+        Err(MissingReason::Failed)
+    } else {
+        let mut m = Matrix4::zeros();
+        for k in 1..17 {
+            match f.finite(k) {
+                Ok(v) => m[((k - 1) / 4, (k - 1) % 4)] = v,
                 Err(e) => return rejected(e),
             }
-        } else {
-            None
-        };
-        let pose = if (1..17).all(|k| f.text(k).is_empty()) {
-            Err(MissingReason::Failed)
-        } else {
-            let mut m = Matrix4::zeros();
-            for k in 1..17 {
-                match f.finite(k) {
-                    Ok(v) => m[((k - 1) / 4, (k - 1) % 4)] = v,
-                    Err(e) => return rejected(e),
-                }
-            }
-            match check_matrix(&m, false) {
-                Ok((r, t)) => Ok(MEDIAPIPE_CONVENTION.camera_from_head_of_matrix(t, &r)),
-                Err(reason) => return rejected(f.bad(1, &format!("matrix: {reason}"))),
-            }
-        };
-        TrackerRow::Frame(TrackerFrame {
-            frame,
-            time_s,
-            pose,
-        })
-    }
+        }
+        match check_matrix(&m, false) {
+            Ok((r, t)) => Ok(MEDIAPIPE_CONVENTION.camera_from_head_of_matrix(t, &r)),
+            Err(reason) => return rejected(f.bad(1, &format!("matrix: {reason}"))),
+        }
+    };
+    TrackerRow::Frame(TrackerFrame {
+        frame,
+        time_s,
+        pose,
+    })
 }
 
 impl<R: Read> Iterator for MediaPipeCsvReader<R> {
     type Item = Result<TrackerRow, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        match self.rows.next_record()? {
-            Ok(()) => Some(Ok(self.parse())),
-            Err(e @ FormatError::Io { .. }) => Some(Err(e)),
-            Err(error) => Some(Ok(TrackerRow::Rejected { frame: None, error })),
-        }
+        let index = &self.index;
+        self.rows
+            .next_parsed(|path, record| parse_csv(path, index, record))
     }
 }
 

@@ -134,7 +134,10 @@ pub fn to_frame_records(
     let mut out = ImportOutcome::default();
     // frame index → (time, pose or reason; None for a rejected record)
     let mut frames: Vec<(u64, Option<f64>, Option<PoseOrReason>)> = Vec::new();
-    let mut position: HashMap<u64, usize> = HashMap::new();
+    // Frame index → position in `frames`, built only once the indices stop increasing: a
+    // tracker's file is in frame order, and while it is, a frame cannot repeat, `frames` is
+    // sorted, and a binary search finds a frame.
+    let mut position: Option<HashMap<u64, usize>> = None;
     for row in rows {
         let row = row?;
         out.summary.read += 1;
@@ -153,13 +156,22 @@ pub fn to_frame_records(
             }
             TrackerRow::Frame(f) => (f.frame, f.time_s, Some(f.pose)),
         };
-        if position.contains_key(&frame) {
-            out.summary.duplicates += 1;
-            continue;
+        if position.is_none() && frames.last().is_some_and(|last| last.0 >= frame) {
+            position = Some(frames.iter().enumerate().map(|(k, f)| (f.0, k)).collect());
         }
-        position.insert(frame, frames.len());
+        if let Some(position) = &mut position {
+            if position.contains_key(&frame) {
+                out.summary.duplicates += 1;
+                continue;
+            }
+            position.insert(frame, frames.len());
+        }
         frames.push((frame, time, pose));
     }
+    let find = |frame: u64| match &position {
+        Some(position) => position.get(&frame).copied(),
+        None => frames.binary_search_by_key(&frame, |f| f.0).ok(),
+    };
     let measured_of =
         |pose: &Option<Result<Transform<DriverCamera, Head>, MissingReason>>| MeasuredPose {
             pose: match pose {
@@ -179,7 +191,7 @@ pub fn to_frame_records(
         Some(labels) => {
             let mut used = 0usize;
             let (records, without) = labelled_frames(labels, |video_frame| {
-                position.get(&video_frame).map(|&k| {
+                find(video_frame).map(|k| {
                     used += 1;
                     count(&mut out.summary, &frames[k].2);
                     measured_of(&frames[k].2)
@@ -190,7 +202,11 @@ pub fn to_frame_records(
             out.records = records;
         }
         None => {
-            frames.sort_by_key(|f| f.0);
+            let mut frames = frames;
+            if position.is_some() {
+                frames.sort_by_key(|f| f.0);
+            }
+            out.records.reserve(frames.len());
             for (frame, time, pose) in &frames {
                 count(&mut out.summary, pose);
                 let m = measured_of(pose);
@@ -330,18 +346,25 @@ pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> FormatError {
     }
 }
 
-/// A streaming CSV reader with the common loop: read a record, report a malformed one, stop
-/// at the end or at an I/O error.
+/// How many CSV records [`CsvRows::next_parsed`] reads before parsing them in parallel: large
+/// enough that the parallel parse pays (a few milliseconds of work), small enough that a
+/// stream's memory stays small.
+pub(crate) const PARSE_BATCH: usize = 8192;
+
+/// A CSV input read record by record (trimmed fields, `#` comments), with the header, parsed
+/// in batches: [`CsvRows::next_parsed`] reads up to [`PARSE_BATCH`] records, parses them in
+/// parallel with the reader's parse function (rayon; the conversion of a pose is most of an
+/// import's work) and hands them out in input order.
 pub(crate) struct CsvRows<R: std::io::Read> {
     pub path: std::path::PathBuf,
-    pub csv: csv::Reader<R>,
-    pub record: csv::StringRecord,
-    pub done: bool,
+    csv: csv::Reader<R>,
+    batch: Vec<csv::StringRecord>,
+    ready: std::collections::VecDeque<Result<TrackerRow, FormatError>>,
+    done: bool,
 }
 
 impl<R: std::io::Read> CsvRows<R> {
-    /// Opens a CSV with a header on `reader`; fields and header are trimmed (OpenFace writes
-    /// `frame, face_id, …`), `#` starts a comment line.
+    /// Opens the CSV and reads its header.
     pub fn new(path: &Path, reader: R) -> Result<(Self, csv::StringRecord), FormatError> {
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
@@ -352,39 +375,82 @@ impl<R: std::io::Read> CsvRows<R> {
             Self {
                 path: path.to_path_buf(),
                 csv,
-                record: csv::StringRecord::new(),
+                batch: Vec::new(),
+                ready: std::collections::VecDeque::new(),
                 done: false,
             },
             header,
         ))
     }
 
-    /// The next record: `None` at the end, `Some(Err)` for a malformed record (the stream goes
-    /// on) or an I/O error (the stream ends).
-    pub fn next_record(&mut self) -> Option<Result<(), FormatError>> {
-        if self.done {
-            return None;
+    /// The next row: a record parsed by `parse(path, record)`, a record the CSV reader rejects
+    /// (a [`TrackerRow::Rejected`] without a frame; the stream goes on), or a read error (the
+    /// stream ends). Rows come in input order.
+    pub fn next_parsed<F>(&mut self, parse: F) -> Option<Result<TrackerRow, FormatError>>
+    where
+        F: Fn(&Path, &csv::StringRecord) -> TrackerRow + Sync,
+    {
+        if self.ready.is_empty() && !self.done {
+            self.fill(parse);
         }
-        match self.csv.read_record(&mut self.record) {
-            Ok(true) => Some(Ok(())),
-            Ok(false) => {
-                self.done = true;
-                None
-            }
-            Err(e) => {
-                let err = csv_error(&self.path, &e);
-                if matches!(err, FormatError::Io { .. }) {
-                    self.done = true;
-                }
-                Some(Err(err))
-            }
-        }
+        self.ready.pop_front()
     }
 
-    /// The line of the current record.
-    pub fn line(&self) -> u64 {
-        self.record.position().map_or(0, |p| p.line())
+    fn fill<F>(&mut self, parse: F)
+    where
+        F: Fn(&Path, &csv::StringRecord) -> TrackerRow + Sync,
+    {
+        use rayon::prelude::*;
+        // Errors of the CSV reader, each before the record of its position in the batch.
+        let mut errors: Vec<(usize, Result<TrackerRow, FormatError>)> = Vec::new();
+        let mut filled = 0;
+        while filled < PARSE_BATCH {
+            if filled == self.batch.len() {
+                self.batch.push(csv::StringRecord::new());
+            }
+            match self.csv.read_record(&mut self.batch[filled]) {
+                Ok(true) => filled += 1,
+                Ok(false) => {
+                    self.done = true;
+                    break;
+                }
+                Err(e) => {
+                    let err = csv_error(&self.path, &e);
+                    if matches!(err, FormatError::Io { .. }) {
+                        self.done = true;
+                        errors.push((filled, Err(err)));
+                        break;
+                    }
+                    errors.push((
+                        filled,
+                        Ok(TrackerRow::Rejected {
+                            frame: None,
+                            error: err,
+                        }),
+                    ));
+                }
+            }
+        }
+        let path = self.path.as_path();
+        let parsed: Vec<TrackerRow> = self.batch[..filled]
+            .par_iter()
+            .with_min_len(256)
+            .map(|record| parse(path, record))
+            .collect();
+        let mut errors = errors.into_iter().peekable();
+        for (k, row) in parsed.into_iter().enumerate() {
+            while let Some((_, e)) = errors.next_if(|(at, _)| *at == k) {
+                self.ready.push_back(e);
+            }
+            self.ready.push_back(Ok(row));
+        }
+        self.ready.extend(errors.map(|(_, e)| e));
     }
+}
+
+/// The line of a CSV record (1-based; 0 when unknown), for messages.
+pub(crate) fn record_line(record: &csv::StringRecord) -> u64 {
+    record.position().map_or(0, |p| p.line())
 }
 
 /// Opens a file for an importer (`-` is standard input).

@@ -16,7 +16,9 @@ use std::path::Path;
 
 use crate::FormatError;
 use crate::import::convention::{AngleUnit, Axes, Convention, EulerOrder, LengthUnit};
-use crate::import::{CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index};
+use crate::import::{
+    CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index, record_line,
+};
 
 /// OpenFace's convention: `XYZ` (`R = Rx·Ry·Rz`), radians, millimetres, OpenCV camera, head
 /// axes x-left, y-down, z-backward (the same as gazemap's head frame).
@@ -97,80 +99,84 @@ impl<R: Read> OpenFaceReader<R> {
             options,
         })
     }
+}
 
-    fn parse(&self) -> TrackerRow {
-        let f = Fields {
-            path: &self.rows.path,
-            line: self.rows.line(),
-            record: &self.rows.record,
-            index: &self.index,
-            names: &NAMES,
-        };
-        if f.has(FACE_ID) {
-            match f.index_value(FACE_ID) {
-                Ok(id) if id != self.options.face_id => return TrackerRow::OtherFace,
-                Ok(_) => {}
-                Err(error) => return TrackerRow::Rejected { frame: None, error },
+/// One record of an OpenFace CSV.
+fn parse(
+    path: &Path,
+    index: &[Option<usize>],
+    options: &OpenFaceOptions,
+    record: &csv::StringRecord,
+) -> TrackerRow {
+    let f = Fields {
+        path,
+        line: record_line(record),
+        record,
+        index,
+        names: &NAMES,
+    };
+    if f.has(FACE_ID) {
+        match f.index_value(FACE_ID) {
+            Ok(id) if id != options.face_id => return TrackerRow::OtherFace,
+            Ok(_) => {}
+            Err(error) => return TrackerRow::Rejected { frame: None, error },
+        }
+    }
+    let frame = match f.index_value(FRAME) {
+        Ok(0) => {
+            return TrackerRow::Rejected {
+                frame: None,
+                error: f.bad(FRAME, "OpenFace numbers frames from 1"),
+            };
+        }
+        Ok(n) => n - 1,
+        Err(error) => return TrackerRow::Rejected { frame: None, error },
+    };
+    let rejected = |error| TrackerRow::Rejected {
+        frame: Some(frame),
+        error,
+    };
+    let time_s = match f.finite(TIMESTAMP) {
+        Ok(t) => t,
+        Err(e) => return rejected(e),
+    };
+    let success = match f.text(SUCCESS) {
+        "1" => true,
+        "0" => false,
+        _ => return rejected(f.bad(SUCCESS, "must be 0 or 1")),
+    };
+    let confidence = match f.finite(CONFIDENCE) {
+        Ok(c) => c,
+        Err(e) => return rejected(e),
+    };
+    let pose = if !success {
+        Err(MissingReason::Failed)
+    } else if confidence < options.min_confidence {
+        Err(MissingReason::LowConfidence(confidence))
+    } else {
+        let mut v = [0.0; 6];
+        for (slot, &k) in v.iter_mut().zip(&POSE) {
+            match f.finite(k) {
+                Ok(x) => *slot = x,
+                Err(e) => return rejected(e),
             }
         }
-        let frame = match f.index_value(FRAME) {
-            Ok(0) => {
-                return TrackerRow::Rejected {
-                    frame: None,
-                    error: f.bad(FRAME, "OpenFace numbers frames from 1"),
-                };
-            }
-            Ok(n) => n - 1,
-            Err(error) => return TrackerRow::Rejected { frame: None, error },
-        };
-        let rejected = |error| TrackerRow::Rejected {
-            frame: Some(frame),
-            error,
-        };
-        let time_s = match f.finite(TIMESTAMP) {
-            Ok(t) => t,
-            Err(e) => return rejected(e),
-        };
-        let success = match f.text(SUCCESS) {
-            "1" => true,
-            "0" => false,
-            _ => return rejected(f.bad(SUCCESS, "must be 0 or 1")),
-        };
-        let confidence = match f.finite(CONFIDENCE) {
-            Ok(c) => c,
-            Err(e) => return rejected(e),
-        };
-        let pose = if !success {
-            Err(MissingReason::Failed)
-        } else if confidence < self.options.min_confidence {
-            Err(MissingReason::LowConfidence(confidence))
-        } else {
-            let mut v = [0.0; 6];
-            for (slot, &k) in v.iter_mut().zip(&POSE) {
-                match f.finite(k) {
-                    Ok(x) => *slot = x,
-                    Err(e) => return rejected(e),
-                }
-            }
-            Ok(OPENFACE_CONVENTION.camera_from_head([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
-        };
-        TrackerRow::Frame(TrackerFrame {
-            frame,
-            time_s: Some(time_s),
-            pose,
-        })
-    }
+        Ok(OPENFACE_CONVENTION.camera_from_head([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
+    };
+    TrackerRow::Frame(TrackerFrame {
+        frame,
+        time_s: Some(time_s),
+        pose,
+    })
 }
 
 impl<R: Read> Iterator for OpenFaceReader<R> {
     type Item = Result<TrackerRow, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        match self.rows.next_record()? {
-            Ok(()) => Some(Ok(self.parse())),
-            Err(e @ FormatError::Io { .. }) => Some(Err(e)),
-            Err(error) => Some(Ok(TrackerRow::Rejected { frame: None, error })),
-        }
+        let (index, options) = (&self.index, &self.options);
+        self.rows
+            .next_parsed(|path, record| parse(path, index, options, record))
     }
 }
 
