@@ -513,8 +513,16 @@ proptest! {
 fn write_frames_in_parallel_writes_what_the_row_writer_writes() {
     let records: Vec<FrameRecord> = (0..70_001u64)
         .map(|k| FrameRecord {
-            driver: if k % 7 == 0 { "d,\"1\"".into() } else { "d02".into() },
-            phase: if k % 2 == 0 { Phase::Parked } else { Phase::Driving },
+            driver: if k % 7 == 0 {
+                "d,\"1\"".into()
+            } else {
+                "d02".into()
+            },
+            phase: if k % 2 == 0 {
+                Phase::Parked
+            } else {
+                Phase::Driving
+            },
             frame: k,
             time_s: k as f64 / 30.0,
             target: (k % 5 != 0).then_some(1 + (k % 21) as u32),

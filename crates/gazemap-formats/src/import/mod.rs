@@ -282,7 +282,9 @@ pub(crate) struct Fields<'a> {
 impl Fields<'_> {
     /// The text of column `k` (empty when the column is absent).
     pub fn text(&self, k: usize) -> &str {
-        self.index[k].and_then(|i| self.record.get(i)).unwrap_or("")
+        self.index[k]
+            .and_then(|i| self.record.get(i))
+            .map_or("", str::trim)
     }
 
     /// True when column `k` exists in the file.
@@ -358,7 +360,9 @@ pub(crate) const PARSE_BATCH: usize = 8192;
 pub(crate) struct CsvRows<R: std::io::Read> {
     pub path: std::path::PathBuf,
     csv: csv::Reader<R>,
-    batch: Vec<csv::StringRecord>,
+    /// The batch read and not parsed yet, and a spare one to read into.
+    pending: Option<Batch>,
+    spare: Batch,
     ready: std::collections::VecDeque<Result<TrackerRow, FormatError>>,
     done: bool,
 }
@@ -366,8 +370,10 @@ pub(crate) struct CsvRows<R: std::io::Read> {
 impl<R: std::io::Read> CsvRows<R> {
     /// Opens the CSV and reads its header.
     pub fn new(path: &Path, reader: R) -> Result<(Self, csv::StringRecord), FormatError> {
+        // Only the header is trimmed here; a field is trimmed when it is read (`Fields::text`),
+        // in the parallel parse, rather than every record in the sequential read.
         let mut csv = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
+            .trim(csv::Trim::Headers)
             .comment(Some(b'#'))
             .from_reader(reader);
         let header = csv.headers().map_err(|e| csv_error(path, &e))?.clone();
@@ -375,7 +381,8 @@ impl<R: std::io::Read> CsvRows<R> {
             Self {
                 path: path.to_path_buf(),
                 csv,
-                batch: Vec::new(),
+                pending: None,
+                spare: Batch::default(),
                 ready: std::collections::VecDeque::new(),
                 done: false,
             },
@@ -385,31 +392,49 @@ impl<R: std::io::Read> CsvRows<R> {
 
     /// The next row: a record parsed by `parse(path, record)`, a record the CSV reader rejects
     /// (a [`TrackerRow::Rejected`] without a frame; the stream goes on), or a read error (the
-    /// stream ends). Rows come in input order.
+    /// stream ends). Rows come in input order. While one batch is parsed (on rayon's threads),
+    /// the next one is read on this thread.
     pub fn next_parsed<F>(&mut self, parse: F) -> Option<Result<TrackerRow, FormatError>>
     where
         F: Fn(&Path, &csv::StringRecord) -> TrackerRow + Sync,
     {
-        if self.ready.is_empty() && !self.done {
-            self.fill(parse);
+        if self.ready.is_empty() {
+            if self.pending.is_none() && !self.done {
+                let mut first = Batch::default();
+                self.read_batch(&mut first);
+                self.pending = Some(first);
+            }
+            if let Some(mut current) = self.pending.take() {
+                let mut next = std::mem::take(&mut self.spare);
+                let mut parsed = Vec::new();
+                let path = self.path.clone();
+                let more = !self.done;
+                rayon::in_place_scope(|s| {
+                    s.spawn(|_| parsed = current.parse(&path, &parse));
+                    if more {
+                        self.read_batch(&mut next);
+                    }
+                });
+                current.merge(parsed, &mut self.ready);
+                self.spare = current;
+                if more {
+                    self.pending = Some(next);
+                }
+            }
         }
         self.ready.pop_front()
     }
 
-    fn fill<F>(&mut self, parse: F)
-    where
-        F: Fn(&Path, &csv::StringRecord) -> TrackerRow + Sync,
-    {
-        use rayon::prelude::*;
-        // Errors of the CSV reader, each before the record of its position in the batch.
-        let mut errors: Vec<(usize, Result<TrackerRow, FormatError>)> = Vec::new();
-        let mut filled = 0;
-        while filled < PARSE_BATCH {
-            if filled == self.batch.len() {
-                self.batch.push(csv::StringRecord::new());
+    /// Reads up to [`PARSE_BATCH`] records into `batch` (its records reused).
+    fn read_batch(&mut self, batch: &mut Batch) {
+        batch.filled = 0;
+        batch.errors.clear();
+        while batch.filled < PARSE_BATCH {
+            if batch.filled == batch.records.len() {
+                batch.records.push(csv::StringRecord::new());
             }
-            match self.csv.read_record(&mut self.batch[filled]) {
-                Ok(true) => filled += 1,
+            match self.csv.read_record(&mut batch.records[batch.filled]) {
+                Ok(true) => batch.filled += 1,
                 Ok(false) => {
                     self.done = true;
                     break;
@@ -418,11 +443,11 @@ impl<R: std::io::Read> CsvRows<R> {
                     let err = csv_error(&self.path, &e);
                     if matches!(err, FormatError::Io { .. }) {
                         self.done = true;
-                        errors.push((filled, Err(err)));
+                        batch.errors.push((batch.filled, Err(err)));
                         break;
                     }
-                    errors.push((
-                        filled,
+                    batch.errors.push((
+                        batch.filled,
                         Ok(TrackerRow::Rejected {
                             frame: None,
                             error: err,
@@ -431,20 +456,45 @@ impl<R: std::io::Read> CsvRows<R> {
                 }
             }
         }
-        let path = self.path.as_path();
-        let parsed: Vec<TrackerRow> = self.batch[..filled]
+    }
+}
+
+/// Records read and not yet parsed, with the CSV reader's errors among them.
+#[derive(Default)]
+struct Batch {
+    records: Vec<csv::StringRecord>,
+    filled: usize,
+    /// Each error before the record of its position.
+    errors: Vec<(usize, Result<TrackerRow, FormatError>)>,
+}
+
+impl Batch {
+    fn parse<F>(&self, path: &Path, parse: &F) -> Vec<TrackerRow>
+    where
+        F: Fn(&Path, &csv::StringRecord) -> TrackerRow + Sync,
+    {
+        use rayon::prelude::*;
+        self.records[..self.filled]
             .par_iter()
             .with_min_len(256)
             .map(|record| parse(path, record))
-            .collect();
-        let mut errors = errors.into_iter().peekable();
+            .collect()
+    }
+
+    /// Hands out the parsed rows and the errors in input order.
+    fn merge(
+        &mut self,
+        parsed: Vec<TrackerRow>,
+        ready: &mut std::collections::VecDeque<Result<TrackerRow, FormatError>>,
+    ) {
+        let mut errors = self.errors.drain(..).peekable();
         for (k, row) in parsed.into_iter().enumerate() {
             while let Some((_, e)) = errors.next_if(|(at, _)| *at == k) {
-                self.ready.push_back(e);
+                ready.push_back(e);
             }
-            self.ready.push_back(Ok(row));
+            ready.push_back(Ok(row));
         }
-        self.ready.extend(errors.map(|(_, e)| e));
+        ready.extend(errors.map(|(_, e)| e));
     }
 }
 
