@@ -82,6 +82,7 @@ pub mod figure;
 pub mod model;
 pub mod normalize;
 pub mod pose_norm;
+pub mod predictions;
 pub mod region;
 pub mod report;
 pub mod simulator;
