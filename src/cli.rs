@@ -29,7 +29,7 @@ pub enum Command {
     Simulate(crate::cmd::simulate::SimulateArgs),
     Evaluate(crate::cmd::study::EvaluateArgs),
     Train(crate::cmd::study::TrainArgs),
-    Predict(crate::cmd::study::PredictArgs),
+    Predict(crate::cmd::predict::PredictArgs),
     Attend(crate::cmd::attend::AttendArgs),
     Render(crate::cmd::render::RenderArgs),
     /// Detect AprilTags (tag36h11) in images; with a camera, each tag's pose.

@@ -52,7 +52,7 @@ fn run(args: cli::Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Simulate(args) => cmd::simulate::simulate(&args),
         cli::Command::Evaluate(args) => cmd::study::evaluate(&args),
         cli::Command::Train(args) => cmd::study::train(&args),
-        cli::Command::Predict(args) => cmd::study::predict(&args),
+        cli::Command::Predict(args) => cmd::predict::predict(&args),
         cli::Command::Attend(args) => cmd::attend::attend(&args),
         cli::Command::Render(args) => cmd::render::render(&args),
         cli::Command::Tags(cmd::vision::TagsArgs {

@@ -487,6 +487,8 @@ fn tags_detect_finds_the_upstream_apriltag_test_tags() {
     let out = gazemap(&args);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["schema"], "gazemap.tag_detections/1");
+    let json = &json["images"];
     let counts: Vec<usize> = json
         .as_array()
         .unwrap()
@@ -520,7 +522,7 @@ fn tags_detect_reports_a_corrupt_image_and_goes_on() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("corrupt.png"), "{}", stderr(&out));
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let good_entry = json
+    let good_entry = json["images"]
         .as_array()
         .unwrap()
         .iter()

@@ -21,3 +21,17 @@ impl From<PhaseArg> for Phase {
         }
     }
 }
+
+/// The flag value of a library value: the one variant of `A` that converts to `value`, or
+/// `None` when the library has a value no flag names (an enum that grew). How a flag's default
+/// is read from the library's `Default` instead of being restated.
+pub fn flag_of<A, L>(value: L) -> Option<A>
+where
+    A: ValueEnum + Copy,
+    L: From<A> + PartialEq,
+{
+    A::value_variants()
+        .iter()
+        .copied()
+        .find(|&a| L::from(a) == value)
+}

@@ -230,13 +230,7 @@ fn reader(path: &Path) -> anyhow::Result<FramesReader<Box<dyn std::io::BufRead>>
     let input: Box<dyn std::io::BufRead> = if path == Path::new("-") {
         Box::new(std::io::BufReader::new(std::io::stdin().lock()))
     } else {
-        Box::new(std::io::BufReader::new(std::fs::File::open(path).map_err(
-            |source| FormatError::Io {
-                path: path.to_path_buf(),
-                action: "cannot open",
-                source,
-            },
-        )?))
+        Box::new(std::io::BufReader::new(gazemap_formats::open_input(path)?))
     };
     Ok(FramesReader::from_reader(path, input)?)
 }

@@ -140,11 +140,7 @@ pub fn jobs(inputs: &[PathBuf], out_dir: &Path, extension: &str) -> anyhow::Resu
         ))
         .into());
     }
-    std::fs::create_dir_all(out_dir).map_err(|source| gazemap_formats::FormatError::Io {
-        path: out_dir.to_path_buf(),
-        action: "cannot create the output directory",
-        source,
-    })?;
+    gazemap_formats::create_output_dir(out_dir)?;
     let names = unique_names(inputs)?;
     let all: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     let mut out = Vec::with_capacity(inputs.len());

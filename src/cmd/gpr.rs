@@ -14,11 +14,12 @@ use gazemap_formats::{NumericTable, read_numeric_columns, write_atomic};
 use gazemap_gp::faer::MatRef;
 use gazemap_gp::{
     Basis, BetaMode, FitEvent, GpError, GpModel, GpParams, Hyperparameters, Inducing, KernelKind,
-    Method, TrainingData, WarmStart,
+    Method, TrainingData, ValidGpParams, WarmStart,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
+use crate::cmd::args::flag_of;
 use crate::exit::UsageError;
 
 /// `gazemap gpr …`
@@ -72,7 +73,14 @@ fn parse_warm_start(s: &str) -> Result<WarmStart, String> {
     }
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+/// The GP crate's fitting defaults: the one home of `gpr fit`'s defaults below.
+fn gp_defaults() -> ValidGpParams {
+    GpParams::default()
+        .check()
+        .expect("the GP crate's defaults are valid")
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BasisArg {
     /// Zero mean.
     None,
@@ -82,7 +90,17 @@ pub enum BasisArg {
     Linear,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+impl From<BasisArg> for Basis {
+    fn from(b: BasisArg) -> Self {
+        match b {
+            BasisArg::None => Basis::None,
+            BasisArg::Constant => Basis::Constant,
+            BasisArg::Linear => Basis::Linear,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum KernelArg {
     /// Isotropic squared exponential σf² exp(−|x−x'|²/2ℓ²).
     Se,
@@ -92,7 +110,17 @@ pub enum KernelArg {
     Matern52,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+impl From<KernelArg> for KernelKind {
+    fn from(k: KernelArg) -> Self {
+        match k {
+            KernelArg::Se => KernelKind::SquaredExponential,
+            KernelArg::ArdSe => KernelKind::ArdSquaredExponential,
+            KernelArg::Matern52 => KernelKind::Matern52,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum MethodArg {
     /// Exact GP (up to ~10k rows).
     Exact,
@@ -104,12 +132,32 @@ pub enum MethodArg {
     Vfe,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Exact => Method::Exact,
+            MethodArg::Sd => Method::SubsetOfData,
+            MethodArg::Fitc => Method::Fitc,
+            MethodArg::Vfe => Method::Vfe,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BetaArg {
     /// Generalized least squares plug-in (fitrgp).
     Plugin,
     /// Marginalized under a vague prior.
     Marginal,
+}
+
+impl From<BetaArg> for BetaMode {
+    fn from(b: BetaArg) -> Self {
+        match b {
+            BetaArg::Plugin => BetaMode::Plugin,
+            BetaArg::Marginal => BetaMode::Marginal,
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -124,38 +172,43 @@ pub struct FitArgs {
     #[arg(long, value_name = "COL")]
     pub y: String,
     /// Basis functions of the mean.
-    #[arg(long, value_enum, default_value = "linear")]
+    #[arg(long, value_enum,
+          default_value_t = flag_of(gp_defaults().basis()).expect("the default basis has a flag"))]
     pub basis: BasisArg,
     /// Covariance function.
-    #[arg(long, value_enum, default_value = "se")]
+    #[arg(long, value_enum,
+          default_value_t = flag_of(gp_defaults().kernel()).expect("the default kernel has a flag"))]
     pub kernel: KernelArg,
     /// Exact or approximate method.
-    #[arg(long, value_enum, default_value = "exact")]
+    #[arg(long, value_enum,
+          default_value_t = flag_of(gp_defaults().method()).expect("the default method has a flag"))]
     pub method: MethodArg,
     /// Number of inducing points (fitc, vfe), chosen by seeded k-means++.
-    #[arg(long, value_name = "M", default_value_t = 256)]
+    #[arg(long, value_name = "M",
+          default_value_t = gp_defaults().inducing().kmeans_count().expect("k-means by default"))]
     pub inducing: usize,
     /// Size of the active set (sd).
-    #[arg(long, value_name = "M", default_value_t = 2000)]
+    #[arg(long, value_name = "M", default_value_t = gp_defaults().subset_size())]
     pub subset: usize,
     /// How β is handled.
-    #[arg(long, value_enum, default_value = "plugin")]
+    #[arg(long, value_enum, default_value_t = flag_of(gp_defaults().beta()).expect("the default β mode has a flag"))]
     pub beta: BetaArg,
     /// Fix the hyperparameters instead of fitting them: sigma_f=…,length_scale=…,sigma_n=…
     /// (for ard-se, length_scale=l1:l2:…).
     #[arg(long, value_name = "K=V,…")]
     pub fixed: Option<String>,
     /// Extra optimizer runs from seeded random starts.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = gp_defaults().restarts())]
     pub restarts: usize,
     /// Start the search from the optimum of a looser search on a seeded random subset:
     /// `auto` (exact fits of ≥ 1500 rows on 500; sparse fits on k = max(10·inducing, rows/10)
     /// when rows ≥ 4k; otherwise none), `off`, or a number of rows. The search on all rows then
     /// applies its usual stopping rules.
-    #[arg(long, default_value = "auto", value_name = "auto|off|N", value_parser = parse_warm_start)]
+    #[arg(long, value_name = "auto|off|N", value_parser = parse_warm_start,
+          default_value_t = gp_defaults().warm_start())]
     pub warm_start: WarmStart,
     /// Seed of every random choice (restarts, subsets, k-means++).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = gp_defaults().seed())]
     pub seed: u64,
     /// Model file to write: .json for JSON, any other extension for the compact binary form.
     #[arg(long, value_name = "FILE")]
@@ -272,31 +325,15 @@ fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
         .flat_map(|i| table.row(i)[..d].to_vec())
         .collect();
     let y = table.column(d);
-    let basis = match args.basis {
-        BasisArg::None => Basis::None,
-        BasisArg::Constant => Basis::Constant,
-        BasisArg::Linear => Basis::Linear,
-    };
+    let basis = Basis::from(args.basis);
     let in_csv_terms = |e: GpError| in_csv_terms(e, &args.data, &args.x, &args.y, basis);
     let data = TrainingData::from_rows(x, d, y).map_err(in_csv_terms)?;
 
     let mut params = GpParams::new()
         .basis(basis)
-        .kernel(match args.kernel {
-            KernelArg::Se => KernelKind::SquaredExponential,
-            KernelArg::ArdSe => KernelKind::ArdSquaredExponential,
-            KernelArg::Matern52 => KernelKind::Matern52,
-        })
-        .method(match args.method {
-            MethodArg::Exact => Method::Exact,
-            MethodArg::Sd => Method::SubsetOfData,
-            MethodArg::Fitc => Method::Fitc,
-            MethodArg::Vfe => Method::Vfe,
-        })
-        .beta(match args.beta {
-            BetaArg::Plugin => BetaMode::Plugin,
-            BetaArg::Marginal => BetaMode::Marginal,
-        })
+        .kernel(args.kernel.into())
+        .method(args.method.into())
+        .beta(args.beta.into())
         .inducing(Inducing::KMeans(args.inducing))
         .subset_size(args.subset)
         .restarts(args.restarts)
@@ -438,16 +475,12 @@ fn save_model(path: &Path, model: &GpModel, columns: &Columns) -> anyhow::Result
         let header = serde_json::to_vec(columns)?;
         let body = model.to_bytes();
         write_atomic(path, |w| {
-            let io = |e| gazemap_formats::FormatError::Io {
-                path: path.to_path_buf(),
-                action: "cannot write",
-                source: e,
-            };
-            w.write_all(BINARY_MAGIC).map_err(io)?;
+            let io = gazemap_formats::write_error(path);
+            w.write_all(BINARY_MAGIC).map_err(&io)?;
             w.write_all(&(header.len() as u32).to_le_bytes())
-                .map_err(io)?;
-            w.write_all(&header).map_err(io)?;
-            w.write_all(&body).map_err(io)
+                .map_err(&io)?;
+            w.write_all(&header).map_err(&io)?;
+            w.write_all(&body).map_err(&io)
         })?;
     }
     Ok(())

@@ -12,11 +12,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::ValueEnum;
 use gazemap_formats::{
-    CameraFile, FormatError, FrameRecord, MarkerSet, Phase, read_frames, write_atomic,
-    write_text_atomic,
+    CameraFile, FrameRecord, MarkerSet, Phase, read_frames, write_bytes_atomic, write_text_atomic,
 };
 use gazemap_maps::figure::{FramePicture, render_accumulated, render_frame};
-use gazemap_maps::predictions::parse_prediction_line;
 use gazemap_maps::render::{Rgb, cabin_view, y4m_frame, y4m_header};
 use gazemap_maps::shares::{DEFAULT_SHARE_RADIUS_DEG, shares};
 use gazemap_maps::surface::DEFAULT_WINDSHIELD_MARGIN_M;
@@ -25,10 +23,9 @@ use gazemap_maps::{
 };
 use gazemap_study::model::TargetFrame;
 use gazemap_study::pose_norm::method_stats;
-use gazemap_study::stream::{Outcome, space_name};
-use gazemap_study::{
-    GazeDistribution, GazeModel, Normalization, PredictOptions, RegionKind, StreamPredictor,
-};
+use gazemap_study::predictions::parse_prediction_line;
+use gazemap_study::stream::space_name;
+use gazemap_study::{GazeDistribution, GazeModel, RegionKind, StudyError};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
@@ -208,7 +205,7 @@ fn read_photo(path: &Path, camera: &SceneCamera) -> anyhow::Result<Rgb> {
     })
 }
 
-fn parse_direction(s: &str) -> Result<Vector3<f64>, UsageError> {
+pub(crate) fn parse_direction(s: &str) -> Result<Vector3<f64>, UsageError> {
     let bad = || {
         UsageError(format!(
             "--road-direction-deg {s:?}: expected THETA,PHI in degrees"
@@ -222,16 +219,6 @@ fn parse_direction(s: &str) -> Result<Vector3<f64>, UsageError> {
             .to_direction()
             .into_inner(),
     )
-}
-
-fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
-    write_atomic(path, |w| {
-        w.write_all(bytes).map_err(|source| FormatError::Io {
-            path: path.to_owned(),
-            action: "cannot write",
-            source,
-        })
-    })
 }
 
 /// Runs `gazemap render`.
@@ -309,11 +296,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
     // Malformed prediction lines: reported and skipped; the run still exits 2 for them.
     let mut skipped_lines = 0usize;
     if let Some(path) = &args.predictions {
-        let text = std::fs::read_to_string(path).map_err(|source| FormatError::Io {
-            path: path.clone(),
-            action: "cannot read",
-            source,
-        })?;
+        let text = gazemap_formats::read_text(path)?;
         let mut skipped = 0usize;
         for (k, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
@@ -332,6 +315,12 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                         }
                         predicted.insert((r.driver, r.phase, r.frame), (d, kind));
                     }
+                }
+                // A file of another version: every line would be skipped; say why once.
+                Err(e @ StudyError::PredictionSchema { .. }) => {
+                    return Err(
+                        anyhow::Error::new(e).context(format!("--predictions {}", path.display()))
+                    );
                 }
                 Err(e) => {
                     skipped += 1;
@@ -559,7 +548,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
             out.write_all(&y4m_frame(&picture))?;
             out.flush()?;
         } else {
-            write_bytes(&args.out.join("accumulated.png"), &picture.to_png()?)?;
+            write_bytes_atomic(&args.out.join("accumulated.png"), &picture.to_png()?)?;
             let json = serde_json::json!({
                 "frames": jobs.len(),
                 "predicted_frames": predicted_frames,
@@ -640,7 +629,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
             let (name, bytes) = item?;
             match stdout.as_mut() {
                 Some(out) => out.write_all(&bytes)?,
-                None => write_bytes(&args.out.join(&name), &bytes)?,
+                None => write_bytes_atomic(&args.out.join(&name), &bytes)?,
             }
             bar.inc(1);
         }
@@ -674,195 +663,4 @@ fn progress(len: u64, what: &str) -> ProgressBar {
         .expect("valid template"),
     );
     bar
-}
-
-/// The cabin camera of the demo (the example car's schematic view).
-const CABIN_CAMERA_JSON: &str = include_str!("../../examples/cabin_camera.json");
-
-/// The markers of the demo's Fig. 6-style maps: a windshield marker, a mirror, the radio.
-const DEMO_MARKERS: [(u32, &str); 3] = [(7, "windshield"), (14, "mirror"), (20, "radio")];
-
-/// `gazemap demo`'s maps: a model trained on every driver but the first (the held-out driver
-/// of Fig. 5; every 3rd frame, 32 inducing points), that driver's frames predicted (whole-input normalization), three Fig. 6-style
-/// maps of parked fixations (a windshield marker, the left mirror, the radio) on a sphere at
-/// the target's distance, and the accumulated map of the driver's driving phase with its
-/// shares, on the schematic cabin view. Returns the files written and summary lines.
-pub fn demo_maps(
-    records: &[FrameRecord],
-    markers: &MarkerSet,
-    out: &Path,
-    quick: bool,
-) -> anyhow::Result<(Vec<PathBuf>, Vec<String>)> {
-    let mut drivers: Vec<&str> = records.iter().map(|r| r.driver.as_str()).collect();
-    drivers.sort();
-    drivers.dedup();
-    let test = drivers[0].to_owned();
-    // A lighter model than the evaluation's (every 3rd training frame, 32 inducing points), so
-    // that the maps add a few seconds to the demo.
-    let params = gazemap_study::GazeModelParams::new(gazemap_study::Preset::Full)
-        .inducing(if quick { 16 } else { 32 })
-        .search_frames(if quick { 600 } else { 1000 })
-        .check()?;
-    let training: Vec<&FrameRecord> = records
-        .iter()
-        .filter(|r| r.driver != test)
-        .step_by(3)
-        .collect();
-    let model = params
-        .fit(training.iter().copied(), markers, &mut |_, _, _| {})
-        .context("fitting the maps' model")?;
-    let own: Vec<FrameRecord> = records
-        .iter()
-        .filter(|r| r.driver == test)
-        .cloned()
-        .collect();
-    let options = PredictOptions {
-        region: RegionKind::Ellipse,
-        level: 0.95,
-        normalization: Normalization::Whole,
-    }
-    .check()?;
-    let mut predictor = StreamPredictor::new(&model, options);
-    for r in &own {
-        predictor.push(r.clone())?;
-    }
-    let mut predicted: BTreeMap<(Phase, u64), GazeDistribution> = BTreeMap::new();
-    for f in predictor.finish()? {
-        if let Outcome::Predicted(p) = f.outcome {
-            predicted.insert((f.phase, f.frame), p.distribution);
-        }
-    }
-    let stats = method_stats(
-        own.iter(),
-        model.params().normalization,
-        model.pose_normalization(),
-        model.pose_scale(),
-    );
-    let mapping = model.params().normalization.markers;
-    let density_of = |r: &FrameRecord| -> Option<DirectionDensity> {
-        let s = stats.get(&(r.driver.clone(), r.phase))?.as_ref().ok()?;
-        let d = predicted.get(&(r.phase, r.frame))?;
-        Some(DirectionDensity::new(*d, TargetFrame::new(mapping, s)))
-    };
-    let cabin = CameraFile::parse(Path::new("examples/cabin_camera.json"), CABIN_CAMERA_JSON)?;
-    let camera = SceneCamera::new(cabin.name, cabin.camera, cabin.driver_camera_from_camera);
-    let heads: Vec<Vector3<f64>> = own
-        .iter()
-        .filter_map(|r| r.pose.map(|p| p.position_m))
-        .collect();
-    let mean_head = Point3::from(heads.iter().sum::<Vector3<f64>>() / heads.len().max(1) as f64);
-    let background = cabin_view(&camera, markers, &mean_head)?;
-    let scene = MapScene::new(camera.clone(), Surface::sphere(1.0)?);
-    let dir = out.join("maps");
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut written = Vec::new();
-    let mut summary = Vec::new();
-    let map_options = MapOptions::default();
-    for (id, group) in DEMO_MARKERS {
-        let Some(marker) = markers.get(id) else {
-            continue;
-        };
-        // The middle frame of the driver's first parked fixation on the marker.
-        let fixation: Vec<&FrameRecord> = own
-            .iter()
-            .filter(|r| r.phase == Phase::Parked && r.target == Some(id) && r.pose.is_some())
-            .collect();
-        let first_run: Vec<&&FrameRecord> = fixation
-            .iter()
-            .enumerate()
-            .take_while(|(k, r)| *k == 0 || r.frame == fixation[k - 1].frame + 1)
-            .map(|(_, r)| r)
-            .collect();
-        let Some(r) = first_run.get(first_run.len() / 2) else {
-            continue;
-        };
-        let Some(density) = density_of(r) else {
-            continue;
-        };
-        let head = Point3::from(r.pose.expect("filtered").position_m);
-        let radius = (marker.position_m - head).norm();
-        let view = scene.with_surface(Surface::sphere(radius)?);
-        let picture = FramePicture {
-            head,
-            density: Some(&density),
-            region: RegionKind::Ellipse,
-            target: Some((marker.position_m, format!("target {id}"))),
-            title: vec![
-                format!(
-                    "driver {} (held out) · parked · frame {} · looking at marker {id}: {}",
-                    r.driver, r.frame, marker.name
-                ),
-                format!(
-                    "gaze on a sphere of {radius:.2} m around the head (the target's distance)"
-                ),
-            ],
-        };
-        let (rgb, mass) = render_frame(&view, &background, &picture, &map_options)?;
-        let path = dir.join(format!("fig6_marker{id:02}_{group}.png"));
-        write_bytes(&path, &rgb.to_png()?)?;
-        summary.push(format!(
-            "Fig. 6 map, marker {id} ({group}): {:.1}% of the probability in the view",
-            100.0 * mass
-        ));
-        written.push(path);
-    }
-    // The accumulated map of the driving phase.
-    // Every 6th frame (5 frames/s; --quick: every 30th) keeps the demo's run time.
-    let stride = if quick { 30 } else { 6 };
-    let driving: Vec<(Point3<f64>, DirectionDensity)> = own
-        .iter()
-        .filter(|r| r.phase == Phase::Driving)
-        .step_by(stride)
-        .filter_map(|r| Some((Point3::from(r.pose?.position_m), density_of(r)?)))
-        .collect();
-    if !driving.is_empty() {
-        let view = scene.view();
-        let (w, h) = camera.size();
-        let acc = accumulate(
-            driving.len(),
-            w as usize,
-            h as usize,
-            |k| Some(view.frame_map(&driving[k].0, &driving[k].1, &map_options)),
-            &|_| {},
-        );
-        let s = shares(
-            &view,
-            &acc,
-            driving.len(),
-            &mean_head,
-            markers,
-            &parse_direction("-23.41,14.51")?,
-            DEFAULT_SHARE_RADIUS_DEG.to_radians(),
-        );
-        let mut notes = vec![format!(
-            "share of the probability ({} frames):",
-            driving.len()
-        )];
-        for (area, v) in &s.areas {
-            notes.push(format!("{}\t{:.1}%", area.name(), 100.0 * v));
-        }
-        notes.push(format!("outside the image\t{:.1}%", 100.0 * s.outside));
-        let seconds = (driving.len() * stride) as f64 / 30.0;
-        let title = vec![
-            format!(
-                "accumulated gaze map: driver {test} (held out), driving phase, {} frames (every {stride}th, {seconds:.0} s)",
-                driving.len()
-            ),
-            "gaze on a sphere of 1 m around the head".to_owned(),
-        ];
-        let rgb = render_accumulated(&background, &acc, title, notes.clone())?;
-        let path = dir.join("accumulated_driving.png");
-        write_bytes(&path, &rgb.to_png()?)?;
-        written.push(path);
-        summary.push(format!(
-            "accumulated driving map ({} frames): {}",
-            driving.len(),
-            s.areas
-                .iter()
-                .map(|(a, v)| format!("{} {:.1}%", a.name(), 100.0 * v))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
-    Ok((written, summary))
 }

@@ -11,8 +11,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gazemap_formats::{
-    CameraFile, FrameRecord, Headband, Label, MeasuredPose, Phase, labelled_frames, read_labels,
-    write_bytes_atomic, write_frames, write_labels, write_text_atomic,
+    CameraFile, FrameRecord, Headband, Label, LabelsFile, MeasuredPose, Phase, labelled_frames,
+    read_labels, write_bytes_atomic, write_frames, write_labels, write_text_atomic,
 };
 use gazemap_geometry::PinholeCamera;
 use gazemap_study::simulator::SimulatedStudy;
@@ -165,13 +165,9 @@ fn png_bytes(image: &GrayImage) -> anyhow::Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// `gazemap headpose --labels`: one frame per label, joined on the video frame (the records'
-/// `frame` is the video index), with the labels' driver, phase, frame, time and target. Prints
-/// what did not join.
-pub(crate) fn join_headpose_labels(
-    records: &[FrameRecord],
-    labels_path: &Path,
-) -> anyhow::Result<Vec<FrameRecord>> {
+/// `gazemap headpose --labels`: the labels file, read before the video is processed; a
+/// malformed record is an error (a skipped label would shift every frame after it).
+pub(crate) fn read_join_labels(labels_path: &Path) -> anyhow::Result<LabelsFile> {
     let file = read_labels(labels_path).context("reading --labels")?;
     if !file.skipped.is_empty() {
         for e in file.skipped.iter().take(20) {
@@ -184,6 +180,13 @@ pub(crate) fn join_headpose_labels(
         ))
         .into());
     }
+    Ok(file)
+}
+
+/// `gazemap headpose --labels`: one frame per label, joined on the video frame (the records'
+/// `frame` is the video index), with the labels' driver, phase, frame, time and target. Prints
+/// what did not join.
+pub(crate) fn join_headpose_labels(records: &[FrameRecord], file: &LabelsFile) -> Vec<FrameRecord> {
     let by_index: std::collections::HashMap<u64, MeasuredPose> = records
         .iter()
         .map(|r| {
@@ -204,7 +207,7 @@ pub(crate) fn join_headpose_labels(
             "warning: --labels: {without} label(s) name a frame the video does not have (written missing); {unlabelled} video frame(s) have no label (not written)"
         );
     }
-    Ok(joined)
+    joined
 }
 
 /// The reduced study of `demo --from-video`: 4 drivers (2 male), each marker looked at once per

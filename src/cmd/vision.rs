@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
-use gazemap_formats::{CameraFile, FrameRecord, Headband, Phase, write_frames};
+use gazemap_formats::{CameraFile, FrameRecord, FramesWriter, Headband, Phase};
 use gazemap_geometry::{DriverCamera, EulerAngles};
 use gazemap_vision::{
     AprilTagDetector, DetectorParams, FrameInput, FusionMethod, FusionParams, HeadPosePipeline,
@@ -19,7 +19,7 @@ use gazemap_vision::{
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
 
-use crate::cmd::args::PhaseArg;
+use crate::cmd::args::{PhaseArg, flag_of};
 use crate::exit::{BAD_INPUT, UsageError};
 
 /// `gazemap tags …`.
@@ -40,19 +40,19 @@ pub enum TagsCommand {
 #[derive(Debug, Clone, Args)]
 pub struct DetectorArgs {
     /// Detect quads on an image shrunk by this factor (faster; loses small tags).
-    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    #[arg(long, default_value_t = DetectorParams::default().decimate, value_name = "FACTOR")]
     pub decimate: f32,
     /// Gaussian blur σ of the segmentation image, pixels (helps very noisy images).
-    #[arg(long, default_value_t = 0.0, value_name = "SIGMA_PX")]
+    #[arg(long, default_value_t = DetectorParams::default().blur_sigma, value_name = "SIGMA_PX")]
     pub blur: f32,
     /// Snap quad edges to image gradients (worth it with --decimate > 1).
     #[arg(long)]
     pub refine_edges: bool,
     /// Bits the decoder may correct (0–3).
-    #[arg(long, default_value_t = 2, value_name = "BITS")]
+    #[arg(long, default_value_t = DetectorParams::default().max_hamming, value_name = "BITS")]
     pub max_hamming: u32,
     /// Threads the detector uses inside one image.
-    #[arg(long, default_value_t = 1, value_name = "N")]
+    #[arg(long, default_value_t = DetectorParams::default().threads, value_name = "N")]
     pub threads: u32,
 }
 
@@ -78,10 +78,11 @@ impl DetectorArgs {
 /// the black border; (0,0) is the top-left corner of the top-left pixel. With --camera and
 /// --tag-size, each tag's pose camera_from_tag is given too (corners undistorted first).
 ///
-/// --json prints one JSON array with an object per image: {"file", "width", "height",
-/// "detections": [{"id", "hamming", "decision_margin", "center", "corners", "homography",
-/// "pose": {"translation_m", "quaternion_wxyz", "euler_deg", "object_space_error_m2"}}]},
-/// or {"file", "error"} for an image that cannot be read. Exit code 2 if any image cannot be read.
+/// --json prints one JSON object {"schema": "gazemap.tag_detections/1", "images": [...]} with an
+/// entry per image: {"file", "width", "height", "detections": [{"id", "hamming",
+/// "decision_margin", "center", "corners", "homography", "pose": {"translation_m",
+/// "quaternion_wxyz", "euler_deg", "object_space_error_m2"}}]}, or {"file", "error"} for an
+/// image that cannot be read (docs/formats.md). Exit code 2 if any image cannot be read.
 #[derive(Debug, Args)]
 #[command(after_help = "Examples:\n  \
     gazemap tags detect frame_0001.png\n  \
@@ -111,6 +112,15 @@ pub enum MethodArg {
     Geodesic,
     /// The paper's: median of each Euler angle and of each position coordinate.
     PerAngle,
+}
+
+impl From<MethodArg> for FusionMethod {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Geodesic => FusionMethod::GeodesicMedian,
+            MethodArg::PerAngle => FusionMethod::PerAngleMedian,
+        }
+    }
 }
 
 /// Estimate the head pose of every frame from the AprilTag headband.
@@ -169,10 +179,11 @@ pub struct HeadposeArgs {
     #[arg(long, value_name = "FPS")]
     pub fps: Option<f64>,
     /// How the tags' head poses are fused.
-    #[arg(long, value_enum, default_value_t = MethodArg::Geodesic)]
+    #[arg(long, value_enum,
+          default_value_t = flag_of(FusionParams::default().method).expect("the default fusion has a flag"))]
     pub method: MethodArg,
     /// Frames with fewer headband tags are marked missing.
-    #[arg(long, default_value_t = 2, value_name = "N")]
+    #[arg(long, default_value_t = FusionParams::default().min_tags, value_name = "N")]
     pub min_tags: usize,
     /// Search every frame whole (no region-of-interest tracking).
     #[arg(long)]
@@ -181,7 +192,7 @@ pub struct HeadposeArgs {
     /// quad decimation by this factor and edge refinement, then at full resolution around the
     /// tags found; the full-resolution whole frame only if that fails (1: no coarse search;
     /// 2 is faster, but loses accuracy on small tags).
-    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    #[arg(long, default_value_t = TrackingParams::default().coarse_decimate, value_name = "FACTOR")]
     pub coarse_decimate: f32,
     /// Workers processing frames of one offline input in parallel [default: the cores; with
     /// --out-dir and at least as many inputs as cores, 1].
@@ -194,6 +205,16 @@ pub struct HeadposeArgs {
     pub labels: Option<PathBuf>,
     #[command(flatten)]
     pub detector: DetectorArgs,
+}
+
+/// The `schema` key of `tags detect --json` (docs/formats.md).
+pub const TAG_DETECTIONS_SCHEMA: &str = "gazemap.tag_detections/1";
+
+/// `tags detect --json`: the schema and one entry per image, in the order given.
+#[derive(Serialize)]
+struct DetectionsOut<'a> {
+    schema: &'static str,
+    images: Vec<ImageOut<'a>>,
 }
 
 #[derive(Serialize)]
@@ -302,7 +323,7 @@ pub fn tags_detect(args: &TagsDetectArgs) -> anyhow::Result<ExitCode> {
         found.push((path, Ok((image.width(), image.height(), detections, poses))));
     }
     if args.json {
-        let out: Vec<ImageOut<'_>> = found
+        let images: Vec<ImageOut<'_>> = found
             .iter()
             .map(|(path, result)| match result {
                 Ok((width, height, detections, poses)) => ImageOut::Found {
@@ -324,6 +345,10 @@ pub fn tags_detect(args: &TagsDetectArgs) -> anyhow::Result<ExitCode> {
                 },
             })
             .collect();
+        let out = DetectionsOut {
+            schema: TAG_DETECTIONS_SCHEMA,
+            images,
+        };
         serde_json::to_writer_pretty(&mut stdout, &out)?;
         writeln!(stdout)?;
     } else {
@@ -481,10 +506,7 @@ impl HeadposeSetup {
         // Checked once here, so that a bad setting is one usage error, not one per worker.
         AprilTagDetector::new(detector).context("setting up the tag detector")?;
         let fusion = FusionParams {
-            method: match args.method {
-                MethodArg::Geodesic => FusionMethod::GeodesicMedian,
-                MethodArg::PerAngle => FusionMethod::PerAngleMedian,
-            },
+            method: args.method.into(),
             min_tags: args.min_tags,
             ..FusionParams::default()
         };
@@ -558,27 +580,21 @@ fn headpose_one(
         usize,
     ) = if input.as_os_str() == "-" || input.is_file() {
         // A y4m stream: standard input or a file.
-        let (source, context, what): (Box<dyn std::io::Read>, String, String) = if input.as_os_str()
-            == "-"
-        {
-            (
-                Box::new(std::io::stdin()),
-                "reading the y4m stream on standard input (--frames -)".to_owned(),
-                "stream".to_owned(),
-            )
-        } else {
-            let file =
-                std::fs::File::open(input).map_err(|source| gazemap_formats::FormatError::Io {
-                    path: input.to_path_buf(),
-                    action: "cannot open",
-                    source,
-                })?;
-            (
-                Box::new(file),
-                format!("reading the y4m file {}", input.display()),
-                format!("file {}", input.display()),
-            )
-        };
+        let (source, context, what): (Box<dyn std::io::Read>, String, String) =
+            if input.as_os_str() == "-" {
+                (
+                    Box::new(std::io::stdin()),
+                    "reading the y4m stream on standard input (--frames -)".to_owned(),
+                    "stream".to_owned(),
+                )
+            } else {
+                let file = gazemap_formats::open_input(input)?;
+                (
+                    Box::new(file),
+                    format!("reading the y4m file {}", input.display()),
+                    format!("file {}", input.display()),
+                )
+            };
         let reader = Y4mReader::new(BufReader::with_capacity(1 << 20, source)).context(context)?;
         y4m_size_check(reader.size(), &what)?;
         let rate = reader
@@ -630,7 +646,17 @@ fn headpose_one(
     );
 
     let started = Instant::now();
-    let mut records: Vec<FrameRecord> = Vec::new();
+    // Every record streams into the output's temporary file as its frame comes out of the
+    // pipeline (in frame order), renamed over `out` at the end; a failed run leaves no file.
+    // With --labels, a label may name any video frame: the records are kept and joined at the
+    // end (the labels file is read first, so a bad one fails before the work).
+    let labels = args
+        .labels
+        .as_deref()
+        .map(crate::cmd::video::read_join_labels)
+        .transpose()?;
+    let mut kept: Vec<FrameRecord> = Vec::new();
+    let (mut frames, mut written) = (0usize, 0usize);
     let (mut unreadable, mut missing, mut notes) = (0usize, 0usize, 0usize);
     let label = if own_bar {
         String::new()
@@ -643,66 +669,88 @@ fn headpose_one(
         }
         notes += 1;
     };
-    process_in_segments(
-        source,
-        workers,
-        segment,
-        || setup.pipeline(),
-        |(index, name, result)| {
-            let time_s = index as f64 / fps;
-            let record = match result {
-                Ok(result) => {
-                    if result.estimate.is_missing() {
+    gazemap_formats::write_atomic_with(out, |w| -> anyhow::Result<()> {
+        let write_error = gazemap_formats::write_error(out);
+        let mut writer = FramesWriter::new(w).map_err(&write_error)?;
+        // The first write error stops the writing (the frames still in flight are drained).
+        let mut failed: Option<std::io::Error> = None;
+        process_in_segments(
+            source,
+            workers,
+            segment,
+            || setup.pipeline(),
+            |(index, name, result)| {
+                let time_s = index as f64 / fps;
+                let record = match result {
+                    Ok(result) => {
+                        if result.estimate.is_missing() {
+                            missing += 1;
+                            note(
+                                &bar,
+                                format!(
+                                    "note: frame {index} ({name}): {} headband tags found, {} needed: marked missing",
+                                    result.estimate.tags_used.len(),
+                                    args.min_tags
+                                ),
+                            );
+                        }
+                        frame_record(driver, phase, index, time_s, &result.estimate)
+                    }
+                    Err(e) => {
+                        unreadable += 1;
                         missing += 1;
-                        note(
-                            &bar,
-                            format!(
-                                "note: frame {index} ({name}): {} headband tags found, {} needed: marked missing",
-                                result.estimate.tags_used.len(),
-                                args.min_tags
-                            ),
-                        );
+                        note(&bar, format!("error: {e}: frame marked missing"));
+                        FrameRecord {
+                            driver: driver.to_owned(),
+                            phase,
+                            frame: index,
+                            time_s,
+                            target: None,
+                            pose: None,
+                            tags_used: 0,
+                            residual: None,
+                        }
                     }
-                    frame_record(driver, phase, index, time_s, &result.estimate)
-                }
-                Err(e) => {
-                    unreadable += 1;
-                    missing += 1;
-                    note(&bar, format!("error: {e}: frame marked missing"));
-                    FrameRecord {
-                        driver: driver.to_owned(),
-                        phase,
-                        frame: index,
-                        time_s,
-                        target: None,
-                        pose: None,
-                        tags_used: 0,
-                        residual: None,
+                };
+                frames += 1;
+                if labels.is_some() {
+                    kept.push(record);
+                } else if failed.is_none() {
+                    match writer.write(&record) {
+                        Ok(()) => written += 1,
+                        Err(e) => failed = Some(e),
                     }
                 }
-            };
-            records.push(record);
-            bar.inc(1);
-            tick(1);
-        },
-    )
-    .context("setting up the head-pose pipeline")?;
+                bar.inc(1);
+                tick(1);
+            },
+        )
+        .context("setting up the head-pose pipeline")?;
+        if let Some(e) = failed {
+            return Err(write_error(e).into());
+        }
+        if let Some(labels) = &labels {
+            let joined = crate::cmd::video::join_headpose_labels(&kept, labels);
+            for r in &joined {
+                writer.write(r).map_err(&write_error)?;
+            }
+            written = joined.len();
+        }
+        writer.finish().map_err(&write_error)?;
+        Ok(())
+    })
+    .context("writing the head-pose CSV")?;
     bar.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
     if notes > MAX_NOTES {
         eprintln!("{label}… {} more notes not shown", notes - MAX_NOTES);
     }
-    if let Some(labels) = &args.labels {
-        records = crate::cmd::video::join_headpose_labels(&records, labels)?;
-    }
-    write_frames(out, &records).context("writing the head-pose CSV")?;
     Ok(crate::cmd::batch::Done {
         code: if unreadable == 0 { 0 } else { BAD_INPUT },
         summary: format!(
-            "{} frames ({} with a pose, {missing} missing, {unreadable} unreadable) in {elapsed:.1} s, {:.1} frames/s",
-            records.len(),
-            records.len() - missing,
-            records.len() as f64 / elapsed.max(1e-9),
+            "{frames} frames ({} with a pose, {missing} missing, {unreadable} unreadable) in {elapsed:.1} s, {:.1} frames/s; {written} rows written",
+            frames - missing,
+            frames as f64 / elapsed.max(1e-9),
         ),
     })
 }

@@ -323,8 +323,9 @@ pub fn check_output<P: AsRef<Path>>(output: &Path, inputs: &[P]) -> Result<(), F
     Ok(())
 }
 
-/// An `io::Error` from writing into `path`, as a [`FormatError`].
-pub(crate) fn write_error(path: &Path) -> impl Fn(std::io::Error) -> FormatError + '_ {
+/// An `io::Error` from writing into `path`, as a [`FormatError`] ("cannot write"): the error
+/// map of a writer handed to [`write_atomic`].
+pub fn write_error(path: &Path) -> impl Fn(std::io::Error) -> FormatError + '_ {
     move |source| FormatError::Io {
         path: path.to_path_buf(),
         action: "cannot write",

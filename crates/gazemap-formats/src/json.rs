@@ -19,8 +19,9 @@ pub(crate) struct JsonDoc<'a> {
     pub text: &'a str,
 }
 
-/// Reads a whole input file. A file that cannot be read is [`FormatError::Io`] (exit 1, as for
-/// every input file of every command).
+/// Reads a whole input file. A file that cannot be read is [`FormatError::Io`] naming it (the
+/// binary's exit code 2 for a wrong path — absent, a directory, not readable — and 1 for
+/// another I/O failure, the same for every input of every command).
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
     std::fs::read(path).map_err(|source| FormatError::Io {
         path: path.to_path_buf(),
@@ -29,9 +30,29 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
     })
 }
 
+/// Opens an input file to be read as a stream, with the errors of [`read_bytes`]
+/// ("cannot open").
+pub fn open_input(path: &Path) -> Result<std::fs::File, FormatError> {
+    std::fs::File::open(path).map_err(|source| FormatError::Io {
+        path: path.to_path_buf(),
+        action: "cannot open",
+        source,
+    })
+}
+
+/// Creates an output directory and its parents if needed ("cannot create the output
+/// directory").
+pub fn create_output_dir(path: &Path) -> Result<(), FormatError> {
+    std::fs::create_dir_all(path).map_err(|source| FormatError::Io {
+        path: path.to_path_buf(),
+        action: "cannot create the output directory",
+        source,
+    })
+}
+
 /// Reads a whole file into a string. A file that is not UTF-8 text (an image given where a JSON
 /// file was expected) is bad input located at its first invalid byte, not a read failure.
-pub(crate) fn read_text(path: &Path) -> Result<String, FormatError> {
+pub fn read_text(path: &Path) -> Result<String, FormatError> {
     let bytes = read_bytes(path)?;
     String::from_utf8(bytes).map_err(|err| {
         let valid = &err.as_bytes()[..err.utf8_error().valid_up_to()];

@@ -49,7 +49,7 @@ mod zones;
 
 pub use atomic::{
     check_output, remove_temporary_files, write_atomic, write_atomic_with, write_bytes_atomic,
-    write_text_atomic, write_together,
+    write_error, write_text_atomic, write_together,
 };
 pub use camera::{CAMERA_SCHEMA, CameraFile};
 pub use check::{CheckedFile, check_file};
@@ -59,7 +59,7 @@ pub use frames::{
     write_frames,
 };
 pub use headband::{HEADBAND_SCHEMA, Headband};
-pub use json::read_bytes;
+pub use json::{create_output_dir, open_input, read_bytes, read_text};
 pub use labels::{
     LABEL_COLUMNS, Label, LabelsFile, MeasuredPose, labelled_frames, read_labels, read_labels_from,
     write_labels,

@@ -97,6 +97,16 @@ impl Default for Inducing {
     }
 }
 
+impl Inducing {
+    /// The number of k-means++ centres, or `None` for given points.
+    pub fn kmeans_count(&self) -> Option<usize> {
+        match self {
+            Inducing::KMeans(m) => Some(*m),
+            Inducing::Given(_) => None,
+        }
+    }
+}
+
 /// Where the hyperparameter search starts when no initial hyperparameters are given.
 ///
 /// A search on all data from the MATLAB-like defaults spends most of its evaluations getting
@@ -116,6 +126,18 @@ pub enum WarmStart {
     Off,
     /// Warm-start on a random subset of this many points (when fewer than n).
     Subset(usize),
+}
+
+impl std::fmt::Display for WarmStart {
+    /// `auto`, `off`, or the subset's number of points (the `gazemap gpr fit --warm-start`
+    /// spelling).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WarmStart::Auto => f.write_str("auto"),
+            WarmStart::Off => f.write_str("off"),
+            WarmStart::Subset(k) => write!(f, "{k}"),
+        }
+    }
 }
 
 /// The hyperparameters in natural units.
@@ -368,5 +390,93 @@ impl ValidGpParams {
     /// The options.
     pub fn params(&self) -> &GpParams {
         &self.0
+    }
+    /// Basis h(x) of the mean.
+    pub fn basis(&self) -> Basis {
+        self.0.basis
+    }
+    /// Kernel family.
+    pub fn kernel(&self) -> KernelKind {
+        self.0.kernel
+    }
+    /// Plug-in or marginalized β.
+    pub fn beta(&self) -> BetaMode {
+        self.0.beta
+    }
+    /// Exact or approximate method.
+    pub fn method(&self) -> Method {
+        self.0.method
+    }
+    /// Fixed hyperparameters (no optimization), if any.
+    pub fn fixed(&self) -> Option<&Hyperparameters> {
+        self.0.fixed.as_ref()
+    }
+    /// Initial hyperparameters of the search, if given (else the data-driven defaults).
+    pub fn initial(&self) -> Option<&Hyperparameters> {
+        self.0.initial.as_ref()
+    }
+    /// Optimizer bounds.
+    pub fn bounds(&self) -> Bounds {
+        self.0.bounds
+    }
+    /// Extra optimizer runs from seeded random starts.
+    pub fn restarts(&self) -> usize {
+        self.0.restarts
+    }
+    /// Seed of every random choice.
+    pub fn seed(&self) -> u64 {
+        self.0.seed
+    }
+    /// Whether σf² is profiled out of the likelihood.
+    pub fn profiles_sigma_f(&self) -> bool {
+        self.0.profile_sigma_f
+    }
+    /// Optimizer settings.
+    pub fn optim(&self) -> OptimOptions {
+        self.0.optim
+    }
+    /// Size of the subset of data (`Method::SubsetOfData`).
+    pub fn subset_size(&self) -> usize {
+        self.0.subset_size
+    }
+    /// How the subset of data is selected.
+    pub fn active_set(&self) -> ActiveSet {
+        self.0.active_set
+    }
+    /// Inducing points of FITC / VFE.
+    pub fn inducing(&self) -> &Inducing {
+        &self.0.inducing
+    }
+    /// Warm start of the hyperparameter search.
+    pub fn warm_start(&self) -> WarmStart {
+        self.0.warm_start
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_read_back_through_the_getters() {
+        let d = GpParams::default();
+        let v = d.clone().check().expect("the defaults are valid");
+        assert_eq!(v.params(), &d);
+        assert_eq!(
+            (v.basis(), v.kernel(), v.beta(), v.method()),
+            (d.basis, d.kernel, d.beta, d.method)
+        );
+        assert_eq!(
+            (v.restarts(), v.seed(), v.subset_size(), v.warm_start()),
+            (d.restarts, d.seed, d.subset_size, d.warm_start)
+        );
+        assert_eq!(v.inducing().kmeans_count(), Some(256));
+        assert_eq!(Inducing::Given(vec![0.0]).kmeans_count(), None);
+        let shown =
+            [WarmStart::Auto, WarmStart::Off, WarmStart::Subset(500)].map(|w| w.to_string());
+        assert_eq!(shown, ["auto", "off", "500"]);
+        assert!(v.fixed().is_none() && v.initial().is_none() && v.profiles_sigma_f());
+        assert_eq!((v.bounds(), v.active_set()), (d.bounds, d.active_set));
+        assert_eq!(v.optim().max_iter, d.optim.max_iter);
     }
 }

@@ -23,7 +23,6 @@ pub mod density;
 mod error;
 pub mod figure;
 pub mod map;
-pub mod predictions;
 pub mod render;
 pub mod scene;
 pub mod shares;

@@ -182,6 +182,28 @@ pub enum StudyError {
         /// What is wrong.
         message: String,
     },
+    /// A line of `gazemap predict`'s JSON Lines is not a prediction record.
+    #[error("line {line}: {message}")]
+    PredictionLine {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A line of predictions declares a schema this version does not read (a file of a newer
+    /// gazemap, or not predictions at all).
+    #[error(
+        "line {line}: schema `{found}` is not `{expected}`: the file was written by another \
+         version of gazemap (or is not `gazemap predict`'s output); predict again with this one"
+    )]
+    PredictionSchema {
+        /// 1-based line number.
+        line: usize,
+        /// The schema found.
+        found: String,
+        /// The schema this version reads.
+        expected: &'static str,
+    },
     /// The vision pipeline of the video path failed (a detector that cannot be set up, an
     /// invalid rendering or fusion parameter).
     #[error("video path: {context}: {source}")]
@@ -214,6 +236,8 @@ impl StudyError {
             | StudyError::ModelFile { .. }
             | StudyError::PhaseNotModelled { .. }
             | StudyError::DriverState { .. }
+            | StudyError::PredictionLine { .. }
+            | StudyError::PredictionSchema { .. }
             // A head at a marker's position, or a non-finite pose: the data are at fault.
             | StudyError::Geometry { .. } => true,
             StudyError::Figure { .. } => false,

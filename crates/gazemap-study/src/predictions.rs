@@ -1,6 +1,16 @@
-//! `gazemap predict`'s JSON Lines (docs/formats.md): the record of one frame
-//! ([`PredictedFrame`], what [`crate::stream::StreamPredictor`] hands out) and its one line of
-//! JSON ([`PredictedFrame::to_json`]). This module does no I/O; the binary writes the lines.
+//! `gazemap predict`'s JSON Lines (schema `gazemap.prediction/1`, docs/formats.md), writer and
+//! reader side by side: the record of one frame ([`PredictedFrame`], what
+//! [`crate::stream::StreamPredictor`] hands out), its one line of JSON
+//! ([`PredictedFrame::to_json`]), and the reader of such a line ([`parse_prediction_line`], what
+//! `gazemap render --predictions` reads).
+//!
+//! Every line carries the `schema` key (not a header line): JSON Lines readers (`jq`, pandas'
+//! `read_json(lines=True)`, DuckDB, Spark) take every line as a record of one shape, and files
+//! are cut, concatenated and filtered by line tools (`head`, `cat` of a batch run's outputs,
+//! `grep`), which a header would not survive. A line without the key (written before it
+//! existed, the same layout) reads as version 1; a line of another schema is refused with
+//! [`StudyError::PredictionSchema`]. Parsing a string is all this module does; the binary reads
+//! and writes the files.
 
 use gazemap_formats::Phase;
 use gazemap_geometry::{GazeAngles, HeadPose};
@@ -10,6 +20,9 @@ use crate::StudyError;
 use crate::model::TargetFrame;
 use crate::normalize::MarkerMapping;
 use crate::region::{ConfidenceRegion, GazeDistribution, RegionKind};
+
+/// The `schema` key of every line of `gazemap predict`'s JSON Lines.
+pub const PREDICTION_SCHEMA: &str = "gazemap.prediction/1";
 
 /// A prediction of one frame with a head pose.
 #[derive(Debug, Clone, PartialEq)]
@@ -72,11 +85,12 @@ pub struct PredictedFrame {
 }
 
 impl PredictedFrame {
-    /// The JSON Lines record of `gazemap predict` (one line, no newline): driver, phase,
+    /// The JSON Lines record of `gazemap predict` (one line, no newline): schema, driver, phase,
     /// frame, time_s, missing; for a prediction, the angles in degrees, the region, the solid
     /// angle and the driver-camera direction; without statistics, `error`.
     pub fn to_json(&self) -> String {
         let mut o = Map::new();
+        o.insert("schema".into(), PREDICTION_SCHEMA.into());
         o.insert("driver".into(), self.driver.clone().into());
         o.insert("phase".into(), self.phase.as_str().into());
         o.insert("frame".into(), self.frame.into());
@@ -138,5 +152,155 @@ pub fn space_name(mapping: MarkerMapping) -> &'static str {
         MarkerMapping::None => "driver_camera",
         MarkerMapping::Eq1 => "eq1_scaled",
         MarkerMapping::MeanHeadFrame => "mean_head_frame",
+    }
+}
+
+/// One record read back from `gazemap predict`'s JSON Lines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictionRecord {
+    /// Driver id.
+    pub driver: String,
+    /// Phase.
+    pub phase: Phase,
+    /// Frame index.
+    pub frame: u64,
+    /// The prediction (model space, radians), its region kind and the space's name; `None` for
+    /// a frame without a head pose or without normalization statistics.
+    pub prediction: Option<(GazeDistribution, RegionKind, String)>,
+}
+
+/// Parses line `line` (1-based, for messages) of a predictions file: a record, or
+/// [`StudyError::PredictionLine`] saying what is wrong (a line to report and skip), or
+/// [`StudyError::PredictionSchema`] for a line of another schema (the whole file is of another
+/// version: stop).
+pub fn parse_prediction_line(text: &str, line: usize) -> Result<PredictionRecord, StudyError> {
+    let err = |message: String| StudyError::PredictionLine { line, message };
+    let v: Value = serde_json::from_str(text).map_err(|e| err(format!("not JSON: {e}")))?;
+    match v.get("schema") {
+        None => {}
+        Some(Value::String(s)) if s == PREDICTION_SCHEMA => {}
+        Some(Value::String(s)) => {
+            return Err(StudyError::PredictionSchema {
+                line,
+                found: s.clone(),
+                expected: PREDICTION_SCHEMA,
+            });
+        }
+        Some(_) => return Err(err("`schema` is not text".to_owned())),
+    }
+    let s = |key: &str| -> Result<&str, StudyError> {
+        v.get(key)
+            .and_then(Value::as_str)
+            .ok_or_else(|| err(format!("`{key}` is missing or not text")))
+    };
+    let num = |key: &str| -> Result<f64, StudyError> {
+        v.get(key)
+            .and_then(Value::as_f64)
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| err(format!("`{key}` is missing or not a finite number")))
+    };
+    let driver = s("driver")?.to_owned();
+    let phase: Phase = s("phase")?.parse().map_err(|e: String| err(e))?;
+    let frame = v
+        .get("frame")
+        .and_then(Value::as_u64)
+        .ok_or_else(|| err("`frame` is missing or not a non-negative integer".to_owned()))?;
+    let predicted = v.get("theta_deg").is_some();
+    let prediction = if predicted {
+        let sd_theta = num("sigma_theta_deg")?.to_radians();
+        let sd_phi = num("sigma_phi_deg")?.to_radians();
+        if !(sd_theta > 0.0 && sd_phi > 0.0) {
+            return Err(err("standard deviations must be positive".to_owned()));
+        }
+        let kind = match v.pointer("/region/kind").and_then(Value::as_str) {
+            Some("ellipse") | None => RegionKind::Ellipse,
+            Some("per_axis") => RegionKind::PerAxis,
+            Some(other) => return Err(err(format!("unknown region kind `{other}`"))),
+        };
+        Some((
+            GazeDistribution {
+                theta: num("theta_deg")?.to_radians(),
+                phi: num("phi_deg")?.to_radians(),
+                sd_theta,
+                sd_phi,
+            },
+            kind,
+            s("space")?.to_owned(),
+        ))
+    } else {
+        None
+    };
+    Ok(PredictionRecord {
+        driver,
+        phase,
+        frame,
+        prediction,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_what_predict_writes() {
+        let line = r#"{"schema":"gazemap.prediction/1","driver":"d01","phase":"driving","frame":12,"time_s":0.4,"missing":false,"calibrating":false,"space":"eq1_scaled","theta_deg":10.0,"phi_deg":-5.0,"sigma_theta_deg":2.0,"sigma_phi_deg":3.0,"region":{"kind":"per_axis","level":0.95,"semi_axes_deg":[3.9,5.8]},"solid_angle_sr":0.01,"sphere_share":0.001,"gaze_camera":{"theta_deg":1.0,"phi_deg":2.0}}"#;
+        let r = parse_prediction_line(line, 1).unwrap();
+        assert_eq!(
+            (r.driver.as_str(), r.phase, r.frame),
+            ("d01", Phase::Driving, 12)
+        );
+        let (d, kind, space) = r.prediction.unwrap();
+        assert!((d.theta - 10f64.to_radians()).abs() < 1e-15);
+        assert_eq!((kind, space.as_str()), (RegionKind::PerAxis, "eq1_scaled"));
+        let missing = r#"{"schema":"gazemap.prediction/1","driver":"d01","phase":"parked","frame":3,"time_s":0.1,"missing":true,"calibrating":false}"#;
+        assert!(
+            parse_prediction_line(missing, 2)
+                .unwrap()
+                .prediction
+                .is_none()
+        );
+        let bad =
+            parse_prediction_line(r#"{"driver":"d01","phase":"x","frame":1}"#, 7).unwrap_err();
+        assert!(
+            matches!(bad, StudyError::PredictionLine { line: 7, .. }),
+            "{bad}"
+        );
+        assert!(parse_prediction_line("{", 1).is_err());
+    }
+
+    #[test]
+    fn a_line_without_schema_is_version_1_and_another_schema_is_refused() {
+        // A line written before the key existed: the same layout, read as version 1.
+        let old = r#"{"driver":"d01","phase":"parked","frame":3,"time_s":0.1,"missing":true}"#;
+        assert_eq!(parse_prediction_line(old, 1).unwrap().frame, 3);
+        let newer =
+            r#"{"schema":"gazemap.prediction/2","driver":"d01","phase":"parked","frame":3}"#;
+        let e = parse_prediction_line(newer, 4).unwrap_err();
+        assert!(matches!(e, StudyError::PredictionSchema { line: 4, .. }));
+        assert!(e.to_string().contains("gazemap.prediction/2"), "{e}");
+        assert!(e.is_bad_input());
+    }
+
+    #[test]
+    fn what_to_json_writes_reads_back() {
+        let frame = PredictedFrame {
+            driver: "d,02".into(),
+            phase: Phase::Parked,
+            frame: 5,
+            time_s: 0.2,
+            outcome: Outcome::Missing,
+            space: "eq1_scaled",
+            calibrating: true,
+        };
+        let line = frame.to_json();
+        let v: Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["schema"], PREDICTION_SCHEMA);
+        let r = parse_prediction_line(&line, 1).unwrap();
+        assert_eq!(
+            (r.driver.as_str(), r.phase, r.frame),
+            ("d,02", Phase::Parked, 5)
+        );
+        assert!(r.prediction.is_none());
     }
 }
