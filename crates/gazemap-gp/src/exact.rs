@@ -16,6 +16,7 @@
 //! aⱼ = αᵀ(∂C/∂θⱼ)α, α = C⁻¹r, and bⱼ = tr(P ∂C/∂θⱼ), P = C⁻¹ (plug-in; by the envelope
 //! theorem β̂ does not contribute) or P = C⁻¹ − C⁻¹H(HᵀC⁻¹H)⁻¹HᵀC⁻¹ (marginal).
 
+use faer::{Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use crate::error::{GpError, Result};
@@ -54,14 +55,14 @@ pub(crate) struct CoreEval {
 /// What an exact model keeps to predict.
 #[derive(Debug, Clone)]
 pub(crate) struct ExactFactors {
-    /// L with LLᵀ = C (lower, strict upper zeroed), n×n column-major.
-    pub l: Vec<f64>,
-    /// α = C⁻¹r.
+    /// L with LLᵀ = C (n×n lower, strict upper triangle zero).
+    pub l: Mat<f64>,
+    /// α = C⁻¹r (n).
     pub alpha: Vec<f64>,
-    /// G = L⁻¹H, n×p column-major.
-    pub g: Vec<f64>,
-    /// Cholesky factor of A = HᵀC⁻¹H = GᵀG, p×p.
-    pub l_a: Vec<f64>,
+    /// G = L⁻¹H (n×p).
+    pub g: Mat<f64>,
+    /// Cholesky factor of A = HᵀC⁻¹H = GᵀG (p×p lower).
+    pub l_a: Mat<f64>,
 }
 
 impl CoreEval {
@@ -111,12 +112,11 @@ impl CoreEval {
     }
 }
 
-/// The problem: data, design matrix and β handling. `h` is n×p column-major.
+/// The problem: data, design matrix (n×p) and β handling.
 pub(crate) struct ExactProblem<'a> {
     pub x: Rows<'a>,
     pub y: &'a [f64],
-    pub h: &'a [f64],
-    pub p: usize,
+    pub h: MatRef<'a, f64>,
     pub beta_mode: BetaMode,
 }
 
@@ -131,46 +131,51 @@ impl ExactProblem<'_> {
         factors: bool,
     ) -> Result<CoreEval> {
         let n = self.x.len();
-        let p = self.p;
+        let p = self.h.ncols();
+        assert_eq!(self.h.nrows(), n, "design rows vs points");
+        assert_eq!(self.y.len(), n, "targets vs points");
         let par = linalg::par();
         // C = R + λI + jitter·I, lower triangle.
-        let (mut l, jitter) = linalg::cholesky_with_jitter(n, 1.0 + lambda, par, |a, jit| {
-            linalg::gram_lower(kernel, self.x, a);
+        let (l, jitter) = linalg::cholesky_with_jitter(n, 1.0 + lambda, par, |mut a, jit| {
+            linalg::gram_lower(kernel, self.x, a.as_mut());
             for i in 0..n {
-                a[i * n + i] += lambda + jit;
+                a[(i, i)] += lambda + jit;
             }
         })?;
-        linalg::zero_upper(&mut l, n);
-        let half_logdet_c = linalg::half_logdet(&l, n);
+        let half_logdet_c = linalg::half_logdet(l.as_ref());
 
         // GLS: G = L⁻¹H, A = GᵀG, β = A⁻¹ Gᵀ L⁻¹ y.
-        let mut w = self.y.to_vec();
-        linalg::solve_lower(&l, n, &mut w, 1, par);
-        let mut g = self.h.to_vec();
-        linalg::solve_lower(&l, n, &mut g, p, par);
+        let mut w = Mat::from_fn(n, 1, |i, _| self.y[i]);
+        linalg::solve_lower(l.as_ref(), w.as_mut(), par);
+        let mut g = self.h.to_owned();
+        linalg::solve_lower(l.as_ref(), g.as_mut(), par);
         let (beta, l_a, half_logdet_a) = if p > 0 {
-            let a = linalg::cholesky_basis(&linalg::at_b(&g, &g, n, p, p, par), p)?;
-            let mut beta = linalg::at_b(&g, &w, n, p, 1, par);
-            linalg::solve_lower(&a, p, &mut beta, 1, faer::Par::Seq);
-            linalg::solve_lower_t(&a, p, &mut beta, 1, faer::Par::Seq);
-            let hld = linalg::half_logdet(&a, p);
-            (beta, a, hld)
+            let a = linalg::cholesky_basis(linalg::at_b(g.as_ref(), g.as_ref(), par).as_ref())?;
+            let mut beta = linalg::at_b(g.as_ref(), w.as_ref(), par);
+            linalg::solve_lower(a.as_ref(), beta.as_mut(), Par::Seq);
+            linalg::solve_lower_t(a.as_ref(), beta.as_mut(), Par::Seq);
+            let hld = linalg::half_logdet(a.as_ref());
+            (linalg::col(beta.as_ref(), 0).to_vec(), a, hld)
         } else {
-            (Vec::new(), Vec::new(), 0.0)
+            (Vec::new(), Mat::zeros(0, 0), 0.0)
         };
         // w ← L⁻¹r = L⁻¹y − Gβ.
-        for k in 0..p {
-            let bk = beta[k];
-            for (wi, gi) in w.iter_mut().zip(&g[k * n..(k + 1) * n]) {
+        let mut w: Vec<f64> = linalg::col(w.as_ref(), 0).to_vec();
+        for (k, bk) in beta.iter().enumerate() {
+            for (wi, gi) in w.iter_mut().zip(linalg::col(g.as_ref(), k)) {
                 *wi -= gi * bk;
             }
         }
         let q = linalg::dot(&w, &w);
         let mut alpha = w;
-        linalg::solve_lower_t(&l, n, &mut alpha, 1, par);
+        linalg::solve_lower_t(
+            l.as_ref(),
+            MatMut::from_column_major_slice_mut(&mut alpha, n, 1),
+            par,
+        );
 
         let (grad_a, grad_b) = if grad {
-            self.gradient_terms(kernel, lambda, &l, &alpha, &g, &l_a)
+            self.gradient_terms(kernel, lambda, l.as_ref(), &alpha, g.as_ref(), l_a.as_ref())
         } else {
             (Vec::new(), Vec::new())
         };
@@ -196,42 +201,35 @@ impl ExactProblem<'_> {
         })
     }
 
-    /// aⱼ = αᵀ∂Cα and bⱼ = tr(P ∂C) for η and ln λ.
+    /// aⱼ = αᵀ∂Cα and bⱼ = tr(P ∂C) for η and ln λ, from the factor L (n×n), α (n), G (n×p)
+    /// and L_A (p×p).
     pub(crate) fn gradient_terms<K: Kernel>(
         &self,
         kernel: &K,
         lambda: f64,
-        l: &[f64],
+        l: MatRef<'_, f64>,
         alpha: &[f64],
-        g: &[f64],
-        l_a: &[f64],
+        g: MatRef<'_, f64>,
+        l_a: MatRef<'_, f64>,
     ) -> (Vec<f64>, Vec<f64>) {
         let n = self.x.len();
-        let p = self.p;
+        let p = self.h.ncols();
+        assert_eq!(alpha.len(), n, "α vs points");
         let par = linalg::par();
         // Only the lower triangle of P is read below (the contraction runs down each column
         // from the diagonal), so the inverse is not symmetrized.
-        let mut pm = linalg::inverse_lower_from_factor(l, n, par);
+        let mut pm = linalg::inverse_lower_from_factor(l, par);
         if self.beta_mode == BetaMode::Marginal && p > 0 {
             // P = C⁻¹ − T Tᵀ with T = L⁻ᵀ G L_A⁻ᵀ (n×p).
-            let mut t = g.to_vec();
-            linalg::solve_lower_t(l, n, &mut t, p, par);
-            // right-multiply by L_A⁻ᵀ: solve row-wise, i.e. L_A (Tᵀ) = (Tᵀ)
-            let mut row = vec![0.0; p];
-            for i in 0..n {
-                for k in 0..p {
-                    row[k] = t[k * n + i];
-                }
-                linalg::solve_lower(l_a, p, &mut row, 1, faer::Par::Seq);
-                for k in 0..p {
-                    t[k * n + i] = row[k];
-                }
-            }
+            let mut t = g.to_owned();
+            linalg::solve_lower_t(l, t.as_mut(), par);
+            // right-multiply by L_A⁻ᵀ: L_A Tᵀ ← Tᵀ solved.
+            linalg::solve_lower(l_a, t.as_mut().transpose_mut(), faer::Par::Seq);
             faer::linalg::matmul::matmul(
-                linalg::view_mut(&mut pm, n, n),
+                pm.as_mut(),
                 faer::Accum::Add,
-                linalg::view(&t, n, p),
-                linalg::view(&t, n, p).transpose(),
+                t.as_ref(),
+                t.as_ref().transpose(),
                 -1.0,
                 par,
             );
@@ -248,7 +246,7 @@ impl ExactProblem<'_> {
                 let mut val = vec![0.0; len];
                 let mut grad = vec![0.0; np * len];
                 kernel.corr_grad_column(xc.range(j, len), self.x.row(j), &mut val, &mut grad);
-                let pcol = &pm[j * n + j..(j + 1) * n];
+                let pcol = &linalg::col(pm.as_ref(), j)[j..];
                 let aj = alpha[j];
                 for k in 0..np {
                     let gk = &grad[k * len..(k + 1) * len];
@@ -274,7 +272,7 @@ impl ExactProblem<'_> {
         }
         // ∂C/∂ln λ = λI.
         grad_a[np] = lambda * linalg::dot(alpha, alpha);
-        grad_b[np] = lambda * (0..n).map(|i| pm[i * n + i]).sum::<f64>();
+        grad_b[np] = lambda * (0..n).map(|i| pm[(i, i)]).sum::<f64>();
         (grad_a, grad_b)
     }
 }

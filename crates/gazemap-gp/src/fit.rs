@@ -4,6 +4,8 @@
 //! its gradient at given hyperparameters ([`ValidGpParams::log_marginal_likelihood`]); the
 //! exact method's size limit and the subset-of-data active sets.
 
+use faer::MatRef;
+
 use crate::data::TrainingData;
 use crate::error::{GpError, Result};
 use crate::exact::{CoreEval, ExactFactors, ExactProblem};
@@ -96,15 +98,22 @@ impl Likelihood for ExactProblem<'_> {
         factors: Option<&ExactFactors>,
     ) -> Result<()> {
         let f = factors.expect("the exact value stage keeps its factors");
-        let (a, b) = self.gradient_terms(kernel, lambda, &f.l, &f.alpha, &f.g, &f.l_a);
+        let (a, b) = self.gradient_terms(
+            kernel,
+            lambda,
+            f.l.as_ref(),
+            &f.alpha,
+            f.g.as_ref(),
+            f.l_a.as_ref(),
+        );
         core.grad_a = a;
         core.grad_b = b;
         Ok(())
     }
 }
 
-/// The exact problem of `data`: its design `h` (n×p, from [`TrainingData::design`]) and the
-/// β mode (plug-in without a basis).
+/// The exact problem of `data`: its design `h` (n×p column-major, from
+/// [`TrainingData::design`]) and the β mode (plug-in without a basis).
 fn exact_problem<'a>(
     params: &GpParams,
     data: &'a TrainingData,
@@ -114,8 +123,7 @@ fn exact_problem<'a>(
     ExactProblem {
         x: data.rows(),
         y: data.y(),
-        h,
-        p,
+        h: MatRef::from_column_major_slice(h, data.n(), p),
         beta_mode: if p == 0 {
             BetaMode::Plugin
         } else {
@@ -148,22 +156,23 @@ fn fit_exact(
         factors: f,
     } = fit_likelihood(params, data, &prob, sub_prob.as_ref(), observer)?;
     let s = hyper.sigma_f * hyper.sigma_f;
-    let marginal =
-        (prob.beta_mode == BetaMode::Marginal && p > 0).then(|| (f.g.clone(), f.l_a.clone()));
+    let ExactFactors { l, alpha, g, l_a } = f;
+    let marginal = (prob.beta_mode == BetaMode::Marginal && p > 0).then_some((g, l_a));
     let predictor = Predictor {
         kernel,
         centers_cols: Predictor::columns(data.x_rows(), data.dim()),
         centers: data.x_rows().to_vec(),
         dim: data.dim(),
-        weights: f.alpha,
+        weights: alpha,
         sigma_f2: s,
         noise_var: hyper.sigma_n * hyper.sigma_n,
         basis: params.basis,
         beta: core.beta.clone(),
-        l: f.l,
+        l,
         l_b: None,
         marginal,
     };
+    predictor.assert_shapes();
     Ok(GpModel {
         method: Method::Exact,
         beta_mode: params.beta,

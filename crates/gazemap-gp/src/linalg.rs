@@ -1,6 +1,7 @@
-//! Dense linear-algebra helpers on column-major `Vec<f64>` buffers, backed by `faer`:
+//! Dense linear-algebra helpers on faer matrices (`Mat` / `MatRef` / `MatMut`, so every
+//! factor carries its shape and a mismatch panics instead of reading the wrong numbers):
 //! Cholesky A = LLᵀ with bounded jitter escalation, triangular solves, the inverse from a
-//! Cholesky factor, and the kernel (cross-)covariance matrices built in parallel.
+//! Cholesky factor, and the kernel correlation matrix built in parallel.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
@@ -41,41 +42,29 @@ impl<'a> Rows<'a> {
     }
 }
 
-pub(crate) fn view(a: &[f64], nrows: usize, ncols: usize) -> MatRef<'_, f64> {
-    MatRef::from_column_major_slice(a, nrows, ncols)
-}
-
-pub(crate) fn view_mut(a: &mut [f64], nrows: usize, ncols: usize) -> MatMut<'_, f64> {
-    MatMut::from_column_major_slice_mut(a, nrows, ncols)
-}
-
-/// Fills the lower triangle (and diagonal) of the n×n column-major `out` with ρ(xᵢ, xⱼ),
-/// in parallel over columns. The upper triangle is left untouched.
-pub(crate) fn gram_lower<K: Kernel>(kernel: &K, x: Rows<'_>, out: &mut [f64]) {
+/// Fills the lower triangle (and diagonal) of the square `out` (n×n, n = the number of points)
+/// with ρ(xᵢ, xⱼ), in parallel over columns. The strict upper triangle is left untouched.
+pub(crate) fn gram_lower<K: Kernel>(kernel: &K, x: Rows<'_>, out: MatMut<'_, f64>) {
     let n = x.len();
+    assert_eq!(
+        (out.nrows(), out.ncols()),
+        (n, n),
+        "Gram matrix of {n} points"
+    );
     let xt = to_columns(x.data, x.dim);
     let xc = Cols::new(&xt, x.dim);
-    out.par_chunks_mut(n).enumerate().for_each(|(j, col)| {
+    out.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+        let col = col
+            .try_as_col_major_mut()
+            .expect("a dense matrix's columns are contiguous")
+            .as_slice_mut();
         kernel.corr_column(xc.range(j, n - j), x.row(j), &mut col[j..]);
     });
 }
 
-/// In-place Cholesky of the lower triangle of the n×n column-major `a`; on failure returns the
-/// failing minor.
-pub(crate) fn cholesky_in_place(
-    a: &mut [f64],
-    n: usize,
-    par: Par,
-) -> std::result::Result<(), usize> {
-    cholesky_in_place_mat(view_mut(a, n, n), par)
-}
-
 /// In-place Cholesky of the lower triangle of the square `a` (the strict upper triangle is left
 /// as it was); on failure returns the failing minor.
-pub(crate) fn cholesky_in_place_mat(
-    a: MatMut<'_, f64>,
-    par: Par,
-) -> std::result::Result<(), usize> {
+pub(crate) fn cholesky_in_place(a: MatMut<'_, f64>, par: Par) -> std::result::Result<(), usize> {
     let n = a.nrows();
     assert_eq!(a.ncols(), n, "Cholesky of a non-square matrix");
     let mut buf = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
@@ -90,21 +79,25 @@ pub(crate) fn cholesky_in_place_mat(
     }
 }
 
-/// Builds a matrix with `build(buffer, jitter)` (which must write the lower triangle, adding
-/// `jitter` to the diagonal), and factors it, escalating along [`JITTER_LADDER`] (scaled by
-/// `diag_scale`). Returns the factor (lower triangle valid) and the relative jitter used.
+/// Builds an n×n matrix with `build(matrix, jitter)` (which must write the lower triangle,
+/// adding `jitter` to the diagonal), and factors it, escalating along [`JITTER_LADDER`] (scaled
+/// by `diag_scale`). Returns the lower factor (strict upper triangle zero) and the relative
+/// jitter used.
 pub(crate) fn cholesky_with_jitter(
     n: usize,
     diag_scale: f64,
     par: Par,
-    mut build: impl FnMut(&mut [f64], f64),
-) -> Result<(Vec<f64>, f64)> {
-    let mut a = vec![0.0; n * n];
+    mut build: impl FnMut(MatMut<'_, f64>, f64),
+) -> Result<(Mat<f64>, f64)> {
+    let mut a = Mat::<f64>::zeros(n, n);
     let mut last_minor = 0;
     for &rel in &JITTER_LADDER {
-        build(&mut a, rel * diag_scale);
-        match cholesky_in_place(&mut a, n, par) {
-            Ok(()) => return Ok((a, rel)),
+        build(a.as_mut(), rel * diag_scale);
+        match cholesky_in_place(a.as_mut(), par) {
+            Ok(()) => {
+                zero_upper(a.as_mut());
+                return Ok((a, rel));
+            }
             Err(minor) => last_minor = minor,
         }
     }
@@ -119,67 +112,76 @@ pub(crate) fn cholesky_with_jitter(
 /// [`GpError::RankDeficientBasis`] at the first column whose pivot carries less than 1e-10 of its
 /// diagonal (Lᵢᵢ² < 1e-10·Aᵢᵢ): a numerically rank-deficient basis is then reported, not
 /// silently given huge β.
-pub(crate) fn cholesky_basis(a: &[f64], p: usize) -> Result<Vec<f64>> {
-    let mut l = a.to_vec();
-    cholesky_in_place(&mut l, p, Par::Seq)
+pub(crate) fn cholesky_basis(a: MatRef<'_, f64>) -> Result<Mat<f64>> {
+    let p = a.nrows();
+    let mut l = a.to_owned();
+    cholesky_in_place(l.as_mut(), Par::Seq)
         .map_err(|minor| GpError::RankDeficientBasis { minor })?;
-    zero_upper(&mut l, p);
+    zero_upper(l.as_mut());
     for i in 0..p {
-        if l[i * p + i] * l[i * p + i] < 1e-10 * a[i * p + i] {
+        if l[(i, i)] * l[(i, i)] < 1e-10 * a[(i, i)] {
             return Err(GpError::RankDeficientBasis { minor: i });
         }
     }
     Ok(l)
 }
 
-/// Σ log Lᵢᵢ of an n×n factor.
-pub(crate) fn half_logdet(l: &[f64], n: usize) -> f64 {
-    (0..n).map(|i| l[i * n + i].ln()).sum()
+/// Σ log Lᵢᵢ of a square factor.
+pub(crate) fn half_logdet(l: MatRef<'_, f64>) -> f64 {
+    assert_eq!(
+        l.nrows(),
+        l.ncols(),
+        "log-determinant of a non-square factor"
+    );
+    (0..l.nrows()).map(|i| l[(i, i)].ln()).sum()
 }
 
-/// Solves L X = B in place (B is n×k column-major).
-pub(crate) fn solve_lower(l: &[f64], n: usize, b: &mut [f64], k: usize, par: Par) {
-    if k == 0 || n == 0 {
+/// Solves L X = B in place (L n×n lower, B n×k).
+pub(crate) fn solve_lower(l: MatRef<'_, f64>, b: MatMut<'_, f64>, par: Par) {
+    check_solve(l, b.as_ref());
+    if b.ncols() == 0 || b.nrows() == 0 {
         return;
     }
-    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-        view(l, n, n),
-        view_mut(b, n, k),
-        par,
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, b, par);
+}
+
+/// Solves Lᵀ X = B in place (L n×n lower, B n×k).
+pub(crate) fn solve_lower_t(l: MatRef<'_, f64>, b: MatMut<'_, f64>, par: Par) {
+    check_solve(l, b.as_ref());
+    if b.ncols() == 0 || b.nrows() == 0 {
+        return;
+    }
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.transpose(), b, par);
+}
+
+fn check_solve(l: MatRef<'_, f64>, b: MatRef<'_, f64>) {
+    assert!(
+        l.nrows() == l.ncols() && l.nrows() == b.nrows(),
+        "triangular solve: factor {}×{}, right-hand sides {}×{}",
+        l.nrows(),
+        l.ncols(),
+        b.nrows(),
+        b.ncols()
     );
 }
 
-/// Solves Lᵀ X = B in place (B is n×k column-major).
-pub(crate) fn solve_lower_t(l: &[f64], n: usize, b: &mut [f64], k: usize, par: Par) {
-    if k == 0 || n == 0 {
-        return;
-    }
-    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-        view(l, n, n).transpose(),
-        view_mut(b, n, k),
-        par,
-    );
-}
-
-/// The lower triangle (diagonal included) of (LLᵀ)⁻¹ from the factor L; the strict upper
-/// triangle is zero. For callers that read only the lower triangle (the exact gradient's trace
-/// terms), it saves the strided copy into the upper triangle a full inverse needs.
-pub(crate) fn inverse_lower_from_factor(l: &[f64], n: usize, par: Par) -> Vec<f64> {
-    let mut out = vec![0.0; n * n];
-    let mut buf = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
-    let stack = MemStack::new(&mut buf);
-    llt::inverse::inverse(view_mut(&mut out, n, n), view(l, n, n), par, stack);
-    out
-}
-
-/// (LLᵀ)⁻¹ from the lower factor L (square); the full symmetric matrix is returned.
-pub(crate) fn inverse_from_factor_mat(l: MatRef<'_, f64>, par: Par) -> Mat<f64> {
+/// The lower triangle (diagonal included) of (LLᵀ)⁻¹ from the square lower factor L; the strict
+/// upper triangle is zero. For callers that read only the lower triangle (the exact gradient's
+/// trace terms), it saves the strided copy into the upper triangle a full inverse needs.
+pub(crate) fn inverse_lower_from_factor(l: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let n = l.nrows();
     assert_eq!(l.ncols(), n, "inverse from a non-square factor");
     let mut out = Mat::zeros(n, n);
     let mut buf = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
     let stack = MemStack::new(&mut buf);
     llt::inverse::inverse(out.as_mut(), l, par, stack);
+    out
+}
+
+/// (LLᵀ)⁻¹ from the square lower factor L; the full symmetric matrix is returned.
+pub(crate) fn inverse_from_factor(l: MatRef<'_, f64>, par: Par) -> Mat<f64> {
+    let mut out = inverse_lower_from_factor(l, par);
+    let n = out.nrows();
     for j in 0..n {
         for i in j + 1..n {
             out[(j, i)] = out[(i, j)];
@@ -189,68 +191,95 @@ pub(crate) fn inverse_from_factor_mat(l: MatRef<'_, f64>, par: Par) -> Mat<f64> 
 }
 
 /// Zeroes the strict upper triangle (so a factor can be stored or multiplied as a full matrix).
-pub(crate) fn zero_upper(a: &mut [f64], n: usize) {
-    for j in 0..n {
-        for v in &mut a[j * n..j * n + j] {
-            *v = 0.0;
+pub(crate) fn zero_upper(mut a: MatMut<'_, f64>) {
+    for j in 0..a.ncols() {
+        for i in 0..j.min(a.nrows()) {
+            a[(i, j)] = 0.0;
         }
     }
 }
 
-/// C = Aᵀ B for column-major A (r×p) and B (r×q): returns p×q.
-pub(crate) fn at_b(a: &[f64], b: &[f64], r: usize, p: usize, q: usize, par: Par) -> Vec<f64> {
-    let mut out = vec![0.0; p * q];
-    if r == 0 {
+/// Aᵀ B for A r×p and B r×q (the same rows; a mismatch panics): p×q.
+pub(crate) fn at_b(a: MatRef<'_, f64>, b: MatRef<'_, f64>, par: Par) -> Mat<f64> {
+    assert_eq!(
+        a.nrows(),
+        b.nrows(),
+        "AᵀB: A has {} rows, B {}",
+        a.nrows(),
+        b.nrows()
+    );
+    let mut out = Mat::zeros(a.ncols(), b.ncols());
+    if a.nrows() == 0 {
         return out;
     }
     faer::linalg::matmul::matmul(
-        view_mut(&mut out, p, q),
+        out.as_mut(),
         faer::Accum::Replace,
-        view(a, r, p).transpose(),
-        view(b, r, q),
+        a.transpose(),
+        b,
         1.0,
         par,
     );
     out
 }
 
-/// Dot product.
+/// Dot product of two slices of the same length (a mismatch panics).
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "dot product of unequal lengths");
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The contiguous storage of column `j` of a dense matrix.
+#[inline]
+pub(crate) fn col(a: MatRef<'_, f64>, j: usize) -> &[f64] {
+    a.col(j)
+        .try_as_col_major()
+        .expect("a dense matrix's columns are contiguous")
+        .as_slice()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    const A0: [f64; 9] = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
+
+    fn a0() -> Mat<f64> {
+        // A = [[4,2,0],[2,5,1],[0,1,3]] (symmetric)
+        MatRef::from_column_major_slice(&A0, 3, 3).to_owned()
+    }
+
     #[test]
     fn cholesky_reconstructs_and_reports_failing_minor() {
-        // A = [[4,2,0],[2,5,1],[0,1,3]] (column-major, symmetric)
-        let a0 = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
-        let mut a = a0;
-        cholesky_in_place(&mut a, 3, Par::Seq).unwrap();
-        zero_upper(&mut a, 3);
+        let mut a = a0();
+        cholesky_in_place(a.as_mut(), Par::Seq).unwrap();
+        zero_upper(a.as_mut());
+        let llt = &a * a.transpose();
         for i in 0..3 {
             for j in 0..3 {
-                let v: f64 = (0..3).map(|k| a[k * 3 + i] * a[k * 3 + j]).sum();
+                let v = llt[(i, j)];
                 assert!(
-                    (v - a0[j * 3 + i]).abs() < 1e-14,
+                    (v - A0[j * 3 + i]).abs() < 1e-14,
                     "({i},{j}): {v} vs {}",
-                    a0[j * 3 + i]
+                    A0[j * 3 + i]
                 );
             }
         }
         // indefinite at the second minor
-        let mut b = [1.0, 2.0, 2.0, 1.0];
-        assert_eq!(cholesky_in_place(&mut b, 2, Par::Seq), Err(1));
+        let mut b = MatRef::from_column_major_slice(&[1.0, 2.0, 2.0, 1.0], 2, 2).to_owned();
+        assert_eq!(cholesky_in_place(b.as_mut(), Par::Seq), Err(1));
     }
 
     #[test]
     fn jitter_is_bounded_then_not_positive_definite() {
         // [[1, 2], [2, 1]] is indefinite: no bounded jitter helps.
-        let e = cholesky_with_jitter(2, 1.0, Par::Seq, |a, j| {
-            a.copy_from_slice(&[1.0 + j, 2.0, 2.0, 1.0 + j]);
+        let e = cholesky_with_jitter(2, 1.0, Par::Seq, |mut a, j| {
+            a.copy_from(MatRef::from_column_major_slice(
+                &[1.0 + j, 2.0, 2.0, 1.0 + j],
+                2,
+                2,
+            ));
         })
         .unwrap_err();
         assert_eq!(
@@ -262,31 +291,56 @@ mod tests {
             }
         );
         // [[1, 1], [1, 1]] is singular but PSD: the smallest jitter rescues it and is reported.
-        let (_, jit) = cholesky_with_jitter(2, 1.0, Par::Seq, |a, j| {
-            a.copy_from_slice(&[1.0 + j, 1.0, 1.0, 1.0 + j]);
+        let (l, jit) = cholesky_with_jitter(2, 1.0, Par::Seq, |mut a, j| {
+            a.copy_from(MatRef::from_column_major_slice(
+                &[1.0 + j, 1.0, 1.0, 1.0 + j],
+                2,
+                2,
+            ));
         })
         .unwrap();
         assert_eq!(jit, 1e-10);
+        assert_eq!(l[(0, 1)], 0.0, "the factor's strict upper triangle is zero");
     }
 
     #[test]
     fn inverse_lower_from_factor_is_the_inverse_s_lower_triangle() {
-        let a0 = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
-        let mut l = a0;
-        cholesky_in_place(&mut l, 3, Par::Seq).unwrap();
-        let mut inv = inverse_lower_from_factor(&l, 3, Par::Seq);
+        let mut l = a0();
+        cholesky_in_place(l.as_mut(), Par::Seq).unwrap();
+        let mut inv = inverse_lower_from_factor(l.as_ref(), Par::Seq);
         for j in 0..3 {
             for i in 0..j {
-                assert_eq!(inv[j * 3 + i], 0.0, "strict upper triangle ({i},{j})");
-                inv[j * 3 + i] = inv[i * 3 + j];
+                assert_eq!(inv[(i, j)], 0.0, "strict upper triangle ({i},{j})");
+                inv[(i, j)] = inv[(j, i)];
             }
         }
+        assert_eq!(inv, inverse_from_factor(l.as_ref(), Par::Seq));
+        let eye = a0() * &inv;
         for i in 0..3 {
             for j in 0..3 {
-                let v: f64 = (0..3).map(|k| a0[k * 3 + i] * inv[j * 3 + k]).sum();
                 let e = if i == j { 1.0 } else { 0.0 };
-                assert!((v - e).abs() < 1e-14);
+                assert!((eye[(i, j)] - e).abs() < 1e-14);
             }
         }
+    }
+
+    /// Shapes are checked: a right-hand side with the wrong number of rows, or a product of
+    /// matrices with different row counts, is a panic, not a silently wrong number.
+    #[test]
+    #[should_panic(expected = "triangular solve")]
+    fn solve_with_a_wrong_shape_panics() {
+        let l = Mat::<f64>::identity(3, 3);
+        let mut b = Mat::<f64>::zeros(4, 1);
+        solve_lower(l.as_ref(), b.as_mut(), Par::Seq);
+    }
+
+    #[test]
+    #[should_panic(expected = "AᵀB")]
+    fn product_with_a_wrong_shape_panics() {
+        at_b(
+            Mat::<f64>::zeros(3, 2).as_ref(),
+            Mat::<f64>::zeros(4, 1).as_ref(),
+            Par::Seq,
+        );
     }
 }

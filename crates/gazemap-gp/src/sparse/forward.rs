@@ -152,29 +152,24 @@ impl SparseProblem<'_> {
         let n = self.n();
         let m = self.m();
         let p = self.p();
-        let (l_m, jitter) = linalg::cholesky_with_jitter(m, 1.0, Par::Seq, |a, jit| {
-            linalg::gram_lower(kernel, self.z, a);
+        let (l_m, jitter) = linalg::cholesky_with_jitter(m, 1.0, Par::Seq, |mut a, jit| {
+            linalg::gram_lower(kernel, self.z, a.as_mut());
             for i in 0..m {
-                a[i * m + i] += jit;
+                a[(i, i)] += jit;
             }
         })?;
-        let l_m = Mat::from_fn(m, m, |i, j| if i >= j { l_m[j * m + i] } else { 0.0 });
         let fw = self.forward(kernel, lambda, l_m.as_ref());
         // tr(K_m⁻¹Φ) = tr(B̂ − I) = ‖A‖²_F.
         let tr_km_phi = trace(fw.aat.as_ref());
         let mut l_b = Mat::from_fn(m, m, |i, j| fw.aat[(i, j)] + if i == j { 1.0 } else { 0.0 });
-        linalg::cholesky_in_place_mat(l_b.as_mut(), Par::Seq).map_err(|minor| {
+        linalg::cholesky_in_place(l_b.as_mut(), Par::Seq).map_err(|minor| {
             GpError::NotPositiveDefinite {
                 minor,
                 size: m,
                 jitter,
             }
         })?;
-        for j in 0..m {
-            for i in 0..j {
-                l_b[(i, j)] = 0.0;
-            }
-        }
+        linalg::zero_upper(l_b.as_mut());
         // Ξ = L_B⁻¹ L_m⁻¹ Ψ; M = S − ΞᵀΞ = [H y]ᵀ C̃⁻¹ [H y].
         let mut xi = fw.psi.clone();
         solve_lower_triangular_in_place(l_b.as_ref(), xi.as_mut(), Par::Seq);
@@ -188,17 +183,12 @@ impl SparseProblem<'_> {
             Par::Seq,
         );
         let (beta, l_a, half_logdet_a) = if p > 0 {
-            let a0: Vec<f64> = (0..p * p).map(|k| mm[(k % p, k / p)]).collect();
-            let a = linalg::cholesky_basis(&a0, p)?;
-            let mut beta: Vec<f64> = (0..p).map(|k| mm[(k, p)]).collect();
-            linalg::solve_lower(&a, p, &mut beta, 1, Par::Seq);
-            linalg::solve_lower_t(&a, p, &mut beta, 1, Par::Seq);
-            let hld = linalg::half_logdet(&a, p);
-            (
-                beta,
-                MatRef::from_column_major_slice(&a, p, p).to_owned(),
-                hld,
-            )
+            let a = linalg::cholesky_basis(mm.as_ref().submatrix(0, 0, p, p))?;
+            let mut beta = mm.as_ref().submatrix(0, p, p, 1).to_owned();
+            linalg::solve_lower(a.as_ref(), beta.as_mut(), Par::Seq);
+            linalg::solve_lower_t(a.as_ref(), beta.as_mut(), Par::Seq);
+            let hld = linalg::half_logdet(a.as_ref());
+            (linalg::col(beta.as_ref(), 0).to_vec(), a, hld)
         } else {
             (Vec::new(), Mat::zeros(0, 0), 0.0)
         };

@@ -88,7 +88,7 @@ impl SparseProblem<'_> {
         let p = self.p();
         let np = kernel.n_params();
         let pm = if marginal.is_some() { p } else { 0 };
-        let bhat_inv = linalg::inverse_from_factor_mat(l_b, Par::Seq);
+        let bhat_inv = linalg::inverse_from_factor(l_b, Par::Seq);
         // tr(B⁻¹K_m) = tr(B̂⁻¹) with the K_m of the factorization (jitter included).
         let tr_bhat_inv = trace(bhat_inv.as_ref());
         // K_m⁻¹ − B⁻¹ = L_m⁻ᵀ (I − B̂⁻¹) L_m⁻¹.

@@ -220,15 +220,6 @@ fn sandwich_inv_t(l: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
     z
 }
 
-/// A column-major copy of a matrix.
-fn to_vec(a: MatRef<'_, f64>) -> Vec<f64> {
-    let mut out = Vec::with_capacity(a.nrows() * a.ncols());
-    for j in 0..a.ncols() {
-        out.extend(a.col(j).iter().copied());
-    }
-    out
-}
-
 impl Likelihood for SparseProblem<'_> {
     type Factors = SparseFactors;
     fn points(&self) -> usize {
@@ -305,10 +296,11 @@ pub(crate) fn fit_sparse(
         noise_var: hyper.sigma_n * hyper.sigma_n,
         basis: params.basis,
         beta: core.beta.clone(),
-        l: to_vec(l_m.as_ref()),
-        l_b: Some(to_vec(l_b.as_ref())),
-        marginal: marginal.map(|(g, l_a)| (to_vec(g.as_ref()), to_vec(l_a.as_ref()))),
+        l: l_m,
+        l_b: Some(l_b),
+        marginal,
     };
+    predictor.assert_shapes();
     Ok(GpModel {
         method: params.method,
         beta_mode: params.beta,
