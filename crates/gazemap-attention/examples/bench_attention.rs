@@ -1,7 +1,11 @@
 //! Benchmark of the attention layer (BENCHMARKS.md): on the default simulated study (16
 //! drivers, both phases, ~383k frames), the offline analysis (zone masses, smoothing, glances,
 //! events; no path sampling) in frames per second on all cores, and the cost per frame of the
-//! streaming mode (zone masses, causal filter, AttenD buffer), one frame at a time.
+//! streaming mode (zone masses, causal filter, AttenD buffer), one frame at a time: as
+//! `gazemap attend --mode stream` ([`StreamAttention`]) and as `gazemap predict --markers`
+//! ([`RunningAttention`], with the record's "attention" object serialized). Wall and CPU time
+//! (the process's user + system time from /proc/self/stat, Linux; other sessions may share
+//! the cores) are printed; the zone masses also by the reference grid, on fewer frames.
 //!
 //! `cargo run --release -p gazemap-attention --example bench_attention [DRIVERS]`
 
@@ -9,7 +13,8 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use gazemap_attention::{
-    AttentionParams, MassWorkspace, RecordingInput, StreamAttention, ZoneHmm, ZoneSet, analyse,
+    AttentionParams, MassWorkspace, Prediction, RecordingInput, RunningAttention,
+    StreamAttention, ZoneHmm, ZoneSet, analyse,
 };
 use gazemap_formats::{FrameRecord, Phase};
 use gazemap_study::stream::{Outcome, PredictedFrame};
@@ -35,6 +40,34 @@ fn masses(zones: &ZoneSet, f: &PredictedFrame, work: &mut MassWorkspace) -> Opti
         }
         _ => None,
     }
+}
+
+/// The process's CPU time (user + system, all threads), s; NaN where /proc is missing.
+fn cpu_s() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the command name (which is in parentheses): utime and stime are the 12th
+    // and 13th, in clock ticks (100 per second on Linux).
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .skip(11)
+        .take(2)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    if f.len() == 2 {
+        (f[0] + f[1]) / 100.0
+    } else {
+        f64::NAN
+    }
+}
+
+/// Wall and CPU time of `f`, s.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, f64) {
+    let (wall, cpu) = (Instant::now(), cpu_s());
+    let v = f();
+    (v, wall.elapsed().as_secs_f64(), cpu_s() - cpu)
 }
 
 fn main() {
@@ -87,6 +120,7 @@ fn main() {
     };
     let hmm = ZoneHmm::new(&zones, &params.hmm);
     let started = Instant::now();
+    let cpu_started = cpu_s();
     let mut groups: BTreeMap<(String, Phase), Vec<&PredictedFrame>> = BTreeMap::new();
     for f in &predicted {
         groups
@@ -117,25 +151,51 @@ fn main() {
         .map(|i| analyse(&zones, &hmm, &params, i).unwrap())
         .collect();
     let total_s = started.elapsed().as_secs_f64();
+    let total_cpu = cpu_s() - cpu_started;
     let glances: usize = analysed.iter().map(|a| a.primary().glances.len()).sum();
     println!(
-        "offline: {:.0} frames/s ({:.2} s: zone masses {:.2} s, HMM + glances + events {:.2} s; {glances} glances)",
+        "offline: {:.0} frames/s ({:.2} s: zone masses {:.2} s, HMM + glances + events {:.2} s; {glances} glances); CPU {:.1} µs per frame",
         n as f64 / total_s,
         total_s,
         masses_s,
-        total_s - masses_s
+        total_s - masses_s,
+        total_cpu * 1e6 / n as f64
     );
 
-    // The zone masses alone, one thread, on every 25th predicted frame.
-    let sample: Vec<&PredictedFrame> = predicted.iter().step_by(25).collect();
+    // The zone masses alone, one thread, on every 5th predicted frame; the reference grid on
+    // every 250th.
+    let sample: Vec<&PredictedFrame> = predicted.iter().step_by(5).collect();
     let mut work = MassWorkspace::default();
-    let started = Instant::now();
+    let ((), wall, cpu) = timed(|| {
+        for f in &sample {
+            std::hint::black_box(masses(&zones, f, &mut work));
+        }
+    });
+    println!(
+        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames)",
+        wall * 1e6 / sample.len() as f64,
+        cpu * 1e6 / sample.len() as f64,
+        sample.len()
+    );
+    let sample: Vec<&PredictedFrame> = predicted.iter().step_by(250).collect();
+    let mut largest = 0.0f64;
+    let (mut fast, mut slow) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+    let mut reference_s = 0.0;
     for f in &sample {
-        std::hint::black_box(masses(&zones, f, &mut work));
+        if let Outcome::Predicted(p) = &f.outcome {
+            let head = Point3::from(p.pose.position_m);
+            zones.masses(&p.distribution, &p.target_frame, &head, &mut work, &mut fast);
+            let t = Instant::now();
+            zones.masses_reference(&p.distribution, &p.target_frame, &head, &mut work, &mut slow);
+            reference_s += t.elapsed().as_secs_f64();
+            for (a, b) in fast.iter().zip(&slow) {
+                largest = largest.max((a - b).abs());
+            }
+        }
     }
     println!(
-        "zone masses: {:.1} µs per frame, one thread ({} frames)",
-        started.elapsed().as_secs_f64() * 1e6 / sample.len() as f64,
+        "reference grid: {:.1} µs per frame ({} frames); largest difference to the polar masses {largest:.2e}",
+        reference_s * 1e6 / sample.len() as f64,
         sample.len()
     );
 
@@ -155,6 +215,30 @@ fn main() {
     }
     let per_frame_us = started.elapsed().as_secs_f64() * 1e6 / take as f64;
     println!(
-        "stream: {per_frame_us:.1} µs per frame added to the prediction ({take} frames, one thread)"
+        "attend stream: {per_frame_us:.1} µs per frame added to the prediction ({take} frames, one thread)"
+    );
+
+    // `gazemap predict --markers`: zone masses, filter, buffer and the "attention" object.
+    let mut running = RunningAttention::new(&zones, &hmm, params.events).unwrap();
+    let ((), wall, cpu) = timed(|| {
+        for f in &predicted[..take] {
+            let prediction = match &f.outcome {
+                Outcome::Predicted(p) => Some(Prediction {
+                    distribution: &p.distribution,
+                    frame: &p.target_frame,
+                    head_camera: Point3::from(p.pose.position_m),
+                }),
+                _ => None,
+            };
+            let r = running
+                .push(&f.driver, f.phase, f.frame, f.time_s, prediction)
+                .unwrap();
+            std::hint::black_box(r.to_json(&zones).to_string());
+        }
+    });
+    println!(
+        "predict --markers: {:.1} µs per frame wall, {:.1} µs CPU, added to the prediction ({take} frames, one thread)",
+        wall * 1e6 / take as f64,
+        cpu * 1e6 / take as f64
     );
 }

@@ -12,6 +12,8 @@
 //! - [`events`]: the AttenD buffer, long distractions and visual-attention time sharing.
 //! - [`analyse`] (recordings: every decoding, with the uncertainty of counts and durations from
 //!   sampled paths) and [`StreamAttention`] (live streams: causal, one frame at a time).
+//! - [`running`]: [`RunningAttention`], the zone filter of `gazemap predict`'s records (every
+//!   driver and phase of a stream, causal, no history kept).
 //! - [`evaluate`]: zone accuracy, calibration, glance and event detection against a truth.
 //! - [`timeline`]: the timeline figure (PNG bytes).
 //!
@@ -59,6 +61,7 @@ pub mod events;
 pub mod glances;
 pub mod hmm;
 pub mod output;
+pub mod running;
 pub mod timeline;
 pub mod zones;
 
@@ -66,6 +69,7 @@ pub use error::AttentionError;
 pub use events::{AttendBuffer, Event, EventKind, EventParams};
 pub use glances::{Glance, MIN_GLANCE_S, ZoneGlanceStats};
 pub use hmm::{CausalFilter, EmissionPrior, HmmParams, ZoneHmm};
+pub use running::{Prediction, RunningAttention, RunningFrame};
 pub use zones::{MassWorkspace, Zone, ZoneRoleName, ZoneSet};
 
 use gazemap_formats::Phase;

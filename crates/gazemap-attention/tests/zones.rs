@@ -9,8 +9,8 @@ use gazemap_study::Config;
 use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use gazemap_study::simulator::car::Car;
-use nalgebra::{Point3, Vector3};
-use rand::SeedableRng;
+use nalgebra::{Point3, Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -145,6 +145,114 @@ fn zone_masses_sum_to_one_and_match_sampling() {
             }
         }
         assert!(mixed >= 2, "the case should straddle zones: {out:?}");
+    }
+}
+
+#[test]
+fn polar_masses_agree_with_the_reference_grid() {
+    // Random distributions (σθ log-uniform in 1°–25°, σφ/σθ in 1/4–4 within the same range, means within 10° of a random
+    // marker, so most straddle zone boundaries) and head positions, in the three frames of the
+    // model's angle space: the polar method against the adaptive grid it replaced (both match
+    // sampling to 1e-3 in `zone_masses_sum_to_one_and_match_sampling`).
+    let m = markers();
+    let zones = ZoneSet::from_markers(&m).unwrap();
+    let ids: Vec<u32> = m.iter().map(|x| x.id).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let mut work = MassWorkspace::default();
+    let (mut fast, mut slow) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+    let mut worst = (0.0f64, String::new());
+    let mut straddling = 0;
+    let mut largest = Vec::new();
+    for case in 0..120 {
+        let head = Point3::new(
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.02..0.12),
+            rng.random_range(0.6..0.9),
+        );
+        let frame = match case % 3 {
+            0 => TargetFrame::Camera,
+            1 => TargetFrame::Rotated(Rotation3::from_euler_angles(
+                rng.random_range(-0.2..0.2),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.1..0.1),
+            )),
+            _ => TargetFrame::Scaled(Vector3::new(
+                rng.random_range(0.01..0.04),
+                rng.random_range(0.01..0.04),
+                rng.random_range(0.01..0.04),
+            )),
+        };
+        let target = m.get(ids[rng.random_range(0..ids.len())]).unwrap().position_m;
+        let camera = (target - head).normalize();
+        let model = match &frame {
+            TargetFrame::Camera => camera,
+            TargetFrame::Rotated(r) => r.inverse() * camera,
+            TargetFrame::Scaled(s) => camera.component_div(s),
+        };
+        let g = GazeAngles::from_direction(&model).unwrap();
+        let sd_theta = rng.random_range(1f64.ln()..25f64.ln()).exp().to_radians();
+        let sd_phi = (sd_theta * rng.random_range(0.25f64.ln()..4f64.ln()).exp())
+            .clamp(1f64.to_radians(), 25f64.to_radians());
+        let d = GazeDistribution {
+            theta: g.theta + rng.random_range(-10f64..10.0).to_radians(),
+            phi: g.phi + rng.random_range(-10f64..10.0).to_radians(),
+            sd_theta,
+            sd_phi,
+        };
+        zones.masses(&d, &frame, &head, &mut work, &mut fast);
+        zones.masses_reference(&d, &frame, &head, &mut work, &mut slow);
+        let sum: f64 = fast.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-12, "sum {sum}");
+        if slow.iter().filter(|&&p| p > 0.01).count() >= 2 {
+            straddling += 1;
+        }
+        let diff = fast
+            .iter()
+            .zip(&slow)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        largest.push((diff, d, frame, head, fast.clone(), slow.clone()));
+        for (z, (a, b)) in fast.iter().zip(&slow).enumerate() {
+            if (a - b).abs() > worst.0 {
+                worst = (
+                    (a - b).abs(),
+                    format!("{d:?} {frame:?} zone {}: {fast:?} vs {slow:?}", zones.zones()[z].name),
+                );
+            }
+        }
+    }
+    eprintln!(
+        "largest difference {:.2e}; {straddling} of 120 cases straddle zones",
+        worst.0
+    );
+    assert!(straddling >= 60, "{straddling} of 120 cases straddle zones");
+    // The grid's own error reaches 2.7e-3 on wide distributions (σ of 20° and more): where
+    // the two differ most, 4 million samples decide (standard error ≤ 2.5e-4, so 1e-3 is
+    // four of them). On every case that differed by more than 1e-3 sampling sided with the
+    // polar method.
+    assert!(worst.0 < 3e-3, "largest difference {}: {}", worst.0, worst.1);
+    largest.sort_by(|a, b| b.0.total_cmp(&a.0));
+    for (case, (_, d, frame, head, fast, slow)) in largest.iter().take(3).enumerate() {
+        let mut units = Vec::new();
+        zones.marker_directions(head, &mut units);
+        let nt = Normal::new(d.theta, d.sd_theta).unwrap();
+        let np = Normal::new(d.phi, d.sd_phi).unwrap();
+        let mut counts = vec![0usize; zones.len()];
+        let n = 4_000_000;
+        let mut sampling = ChaCha8Rng::seed_from_u64(case as u64);
+        for _ in 0..n {
+            let (t, p) = (nt.sample(&mut sampling), np.sample(&mut sampling));
+            counts[zones.classify_model_angles(t, p, frame, &units)] += 1;
+        }
+        for (z, (&q, &c)) in fast.iter().zip(&counts).enumerate() {
+            let mc = c as f64 / n as f64;
+            assert!(
+                (q - mc).abs() < 1e-3,
+                "{d:?} {frame:?} zone {}: polar {q}, sampling {mc}, grid {}",
+                zones.zones()[z].name,
+                slow[z]
+            );
+        }
     }
 }
 
