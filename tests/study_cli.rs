@@ -586,3 +586,51 @@ fn predict_runs_many_recordings_and_reports_a_failing_one_without_stopping() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--driver-state"), "{}", stderr(&o));
 }
+
+#[test]
+fn predict_with_markers_adds_the_zone_filter_to_every_record() {
+    let (dir, frames) = small_recording();
+    let model = small_model();
+    let markers = dir.path().join("markers.json");
+    let input: String = frames.lines().take(301).collect::<Vec<_>>().join("\n") + "\n";
+    let o = predict_stdin(model, &input, &["--markers", markers.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 300);
+    let mut predicted = 0;
+    for r in &lines {
+        let a = &r["attention"];
+        let p = a["p"].as_object().unwrap();
+        assert_eq!(p.len(), 10, "the default zones: {a}");
+        let sum: f64 = p.values().map(|v| v.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-4, "{a}");
+        assert!(p.contains_key(a["zone"].as_str().unwrap()));
+        let buffer = a["buffer_s"].as_f64().unwrap();
+        assert!((0.0..=2.0).contains(&buffer), "{a}");
+        // A frame with a prediction has its zone masses; the record's own keys are unchanged.
+        if r.get("theta_deg").is_some() {
+            predicted += 1;
+            let m = a["p_frame"].as_object().unwrap();
+            let sum: f64 = m.values().map(|v| v.as_f64().unwrap()).sum();
+            assert!((sum - 1.0).abs() < 1e-4, "{a}");
+        } else {
+            assert!(a["p_frame"].is_null(), "{r}");
+        }
+    }
+    assert!(predicted > 0);
+    // Time going backwards within a recording is an error (exit 2) that says where.
+    let mut rows: Vec<&str> = frames.lines().take(101).collect();
+    rows.swap(60, 61);
+    let o = predict_stdin(
+        model,
+        &(rows.join("\n") + "\n"),
+        &[
+            "--markers",
+            markers.to_str().unwrap(),
+            "--normalization",
+            "whole",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("time"), "{}", stderr(&o));
+}

@@ -432,6 +432,14 @@ pub struct TrainArgs {
 ///   gazemap predict --model gaze.model --frames drive.csv --pose-normalization calibration \
 ///     --calibration protocol.csv --out gaze.jsonl
 ///   gazemap predict --model gaze.model --frames 'fleet/*.csv' --out-dir gaze/
+///   tail -f live.csv | gazemap predict --model gaze.model --markers car.json --frames - --out -
+///
+/// Zone filtering (--markers and/or --zones, docs/attention.md): every record gains
+/// "attention": the zone masses of the frame's prediction ("p_frame"), the causal HMM
+/// filter's zone probabilities ("p", "zone") and the AttenD buffer ("buffer_s", and
+/// "buffer_empty" when an empty-buffer spell ended with the frame), per driver and phase, as
+/// the frames arrive (schema: docs/formats.md). Glances and the rating-style events are
+/// `gazemap attend`'s. A recording whose time does not increase is an error (exit 2).
 ///
 /// Many recordings: several --frames inputs (or quoted glob patterns) with --out-dir write
 /// DIR/NAME.jsonl per input (NAME: the input's file stem, with parent directories added where
@@ -495,6 +503,14 @@ pub struct PredictArgs {
     /// with every driver seen.
     #[arg(long, value_name = "FILE")]
     pub driver_state: Option<PathBuf>,
+    /// Zone filtering: the markers JSON whose cells, merged by group, are the zones (and the
+    /// cells of --zones' marker zones). Each record gains "attention".
+    #[arg(long, value_name = "JSON")]
+    pub markers: Option<PathBuf>,
+    /// Zone filtering with the zones of a zones file (gazemap.zones/1, docs/formats.md)
+    /// instead of the markers' groups. Each record gains "attention".
+    #[arg(long, value_name = "JSON")]
+    pub zones: Option<PathBuf>,
 }
 
 /// `--calibration-frames START:END`.
@@ -939,6 +955,8 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             let mut inputs: Vec<&Path> = vec![&args.model, frames];
             inputs.extend(args.calibration.as_deref());
             inputs.extend(args.driver_state.as_deref());
+            inputs.extend(args.markers.as_deref());
+            inputs.extend(args.zones.as_deref());
             gazemap_formats::check_output(&args.out, &inputs)?;
             Some(frames)
         }
@@ -975,6 +993,10 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     let model = GazeModel::from_bytes(&bytes)
         .with_context(|| format!("reading the model {}", args.model.display()))?;
     let setup = predict_setup(args, &model)?;
+    let zones = (args.markers.is_some() || args.zones.is_some())
+        .then(|| crate::cmd::attend::load_zones(args.zones.as_deref(), args.markers.as_deref()))
+        .transpose()?;
+    let zones = zones.as_ref();
     let Some(frames) = single else {
         let out_dir = args.out_dir.as_ref().expect("the batch mode has --out-dir");
         if args.driver_state.is_some() {
@@ -986,6 +1008,8 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
         }
         let mut shared: Vec<&Path> = vec![&args.model];
         shared.extend(args.calibration.as_deref());
+        shared.extend(args.markers.as_deref());
+        shared.extend(args.zones.as_deref());
         let jobs = crate::cmd::batch::plan(&args.frames, out_dir, "jsonl", &shared)?;
         return Ok(crate::cmd::batch::run_all(
             "predict",
@@ -998,6 +1022,7 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
                     options,
                     setup.clone(),
                     None,
+                    zones,
                     &job.input,
                     &job.output,
                     &label,
@@ -1021,6 +1046,7 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             options,
             setup,
             args.driver_state.as_deref(),
+            zones,
             frames,
             &args.out,
             "",
@@ -1044,6 +1070,7 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
         options,
         setup,
         args.driver_state.as_deref(),
+        zones,
         frames,
         &mut lock,
         "",
@@ -1058,6 +1085,30 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// A predicted frame's record with the zone filtering's "attention" object added (the
+/// record's keys unchanged, "attention" last).
+fn with_attention(
+    a: &mut gazemap_attention::RunningAttention<'_>,
+    f: &PredictedFrame,
+) -> anyhow::Result<String> {
+    let prediction = match &f.outcome {
+        Outcome::Predicted(p) => Some(gazemap_attention::Prediction {
+            distribution: &p.distribution,
+            frame: &p.target_frame,
+            head_camera: nalgebra::Point3::from(p.pose.position_m),
+        }),
+        _ => None,
+    };
+    let r = a.push(&f.driver, f.phase, f.frame, f.time_s, prediction)?;
+    let record = f.to_json();
+    let head = record.strip_suffix('}').expect("a record is a JSON object");
+    let sep = if head.ends_with('{') { "" } else { "," };
+    Ok(format!(
+        "{head}{sep}\"attention\":{}}}",
+        r.to_json(a.zones())
+    ))
+}
+
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into the file `out`
 /// (atomically: a failed run leaves no file), and saves the driver states to `driver_state`
 /// when given. Returns (frames written, records skipped).
@@ -1066,23 +1117,27 @@ fn predict_one(
     options: ValidPredictOptions,
     setup: StreamSetup,
     driver_state: Option<&Path>,
+    zones: Option<&gazemap_attention::ZoneSet>,
     frames: &Path,
     out: &Path,
     label: &str,
 ) -> anyhow::Result<(usize, usize)> {
     gazemap_formats::write_atomic_with(out, |w| {
-        predict_stream(model, options, setup, driver_state, frames, w, label)
+        predict_stream(model, options, setup, driver_state, zones, frames, w, label)
     })
 }
 
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into `out`, one JSON
 /// line per frame, flushed after each batch, and saves the driver states to `driver_state`
-/// when given. Returns (frames written, records skipped).
+/// when given; with `zones`, each record gains the zone filtering's "attention". Returns
+/// (frames written, records skipped).
+#[allow(clippy::too_many_arguments)]
 fn predict_stream(
     model: &GazeModel,
     options: ValidPredictOptions,
     setup: StreamSetup,
     driver_state: Option<&Path>,
+    zones: Option<&gazemap_attention::ZoneSet>,
     frames: &Path,
     out: &mut dyn Write,
     label: &str,
@@ -1109,12 +1164,25 @@ fn predict_stream(
         // Frames written without a prediction, by reason (a driver and phase whose statistics
         // are degenerate, say): each record carries its reason, the summary says it once.
         let mut unpredicted: BTreeMap<String, usize> = BTreeMap::new();
+        let hmm = zones
+            .map(|z| gazemap_attention::ZoneHmm::new(z, &gazemap_attention::HmmParams::default()));
+        let mut attention = match (zones, &hmm) {
+            (Some(z), Some(h)) => Some(gazemap_attention::RunningAttention::new(
+                z,
+                h,
+                gazemap_attention::EventParams::default(),
+            )?),
+            _ => None,
+        };
         let mut emit = |out: &mut dyn Write, frames: Vec<PredictedFrame>| -> anyhow::Result<()> {
             if frames.is_empty() {
                 return Ok(());
             }
             for f in &frames {
-                writeln!(out, "{}", f.to_json())?;
+                match attention.as_mut() {
+                    None => writeln!(out, "{}", f.to_json())?,
+                    Some(a) => writeln!(out, "{}", with_attention(a, f)?)?,
+                }
                 if let Outcome::NoStatistics { reason } = &f.outcome {
                     *unpredicted.entry(reason.clone()).or_default() += 1;
                 }

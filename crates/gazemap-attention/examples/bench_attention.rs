@@ -13,8 +13,8 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use gazemap_attention::{
-    AttentionParams, MassWorkspace, Prediction, RecordingInput, RunningAttention,
-    StreamAttention, ZoneHmm, ZoneSet, analyse,
+    AttentionParams, MassWorkspace, Prediction, RecordingInput, RunningAttention, StreamAttention,
+    ZoneHmm, ZoneSet, analyse,
 };
 use gazemap_formats::{FrameRecord, Phase};
 use gazemap_study::stream::{Outcome, PredictedFrame};
@@ -184,9 +184,21 @@ fn main() {
     for f in &sample {
         if let Outcome::Predicted(p) = &f.outcome {
             let head = Point3::from(p.pose.position_m);
-            zones.masses(&p.distribution, &p.target_frame, &head, &mut work, &mut fast);
+            zones.masses(
+                &p.distribution,
+                &p.target_frame,
+                &head,
+                &mut work,
+                &mut fast,
+            );
             let t = Instant::now();
-            zones.masses_reference(&p.distribution, &p.target_frame, &head, &mut work, &mut slow);
+            zones.masses_reference(
+                &p.distribution,
+                &p.target_frame,
+                &head,
+                &mut work,
+                &mut slow,
+            );
             reference_s += t.elapsed().as_secs_f64();
             for (a, b) in fast.iter().zip(&slow) {
                 largest = largest.max((a - b).abs());

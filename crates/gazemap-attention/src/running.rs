@@ -106,15 +106,15 @@ impl<'z> RunningAttention<'z> {
                 time_s,
             });
         }
-        let key = (driver.to_owned(), phase);
-        let rec = match self.recordings.get_mut(&key) {
-            Some(r) => r,
-            None => self.recordings.entry(key).or_insert_with(|| Recording {
-                filter: CausalFilter::new(self.hmm),
-                buffer: AttendBuffer::new(self.events),
+        let (hmm, events) = (self.hmm, self.events);
+        let rec = self
+            .recordings
+            .entry((driver.to_owned(), phase))
+            .or_insert_with(|| Recording {
+                filter: CausalFilter::new(hmm),
+                buffer: AttendBuffer::new(events),
                 last: None,
-            }),
-        };
+            });
         if let Some((last, _)) = rec.last
             && time_s <= last
         {
@@ -140,8 +140,7 @@ impl<'z> RunningAttention<'z> {
         // The frame's duration is not known yet: the previous interval (or 1/30 s), as
         // `StreamAttention`.
         let dt = rec.last.map_or(1.0 / 30.0, |(t, _)| time_s - t);
-        self.hmm
-            .emission(masses.as_deref(), dt, &mut self.emission);
+        self.hmm.emission(masses.as_deref(), dt, &mut self.emission);
         rec.filter.push(time_s, &self.emission);
         let posterior = rec.filter.posterior().to_vec();
         let zone = argmax(&posterior) as usize;

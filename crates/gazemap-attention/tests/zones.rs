@@ -182,7 +182,10 @@ fn polar_masses_agree_with_the_reference_grid() {
                 rng.random_range(0.01..0.04),
             )),
         };
-        let target = m.get(ids[rng.random_range(0..ids.len())]).unwrap().position_m;
+        let target = m
+            .get(ids[rng.random_range(0..ids.len())])
+            .unwrap()
+            .position_m;
         let camera = (target - head).normalize();
         let model = match &frame {
             TargetFrame::Camera => camera,
@@ -216,7 +219,10 @@ fn polar_masses_agree_with_the_reference_grid() {
             if (a - b).abs() > worst.0 {
                 worst = (
                     (a - b).abs(),
-                    format!("{d:?} {frame:?} zone {}: {fast:?} vs {slow:?}", zones.zones()[z].name),
+                    format!(
+                        "{d:?} {frame:?} zone {}: {fast:?} vs {slow:?}",
+                        zones.zones()[z].name
+                    ),
                 );
             }
         }
@@ -230,7 +236,12 @@ fn polar_masses_agree_with_the_reference_grid() {
     // the two differ most, 4 million samples decide (standard error ≤ 2.5e-4, so 1e-3 is
     // four of them). On every case that differed by more than 1e-3 sampling sided with the
     // polar method.
-    assert!(worst.0 < 3e-3, "largest difference {}: {}", worst.0, worst.1);
+    assert!(
+        worst.0 < 3e-3,
+        "largest difference {}: {}",
+        worst.0,
+        worst.1
+    );
     largest.sort_by(|a, b| b.0.total_cmp(&a.0));
     for (case, (_, d, frame, head, fast, slow)) in largest.iter().take(3).enumerate() {
         let mut units = Vec::new();

@@ -187,7 +187,11 @@ impl Polar<'_> {
                     // Certified: the same zone (a tie on the boundary is taken as it).
                     c = Classified {
                         zone: c.zone,
-                        margin: if next.zone == c.zone { next.margin } else { 0.0 },
+                        margin: if next.zone == c.zone {
+                            next.margin
+                        } else {
+                            0.0
+                        },
                     };
                 }
                 continue;
