@@ -1112,6 +1112,7 @@ fn with_attention(
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into the file `out`
 /// (atomically: a failed run leaves no file), and saves the driver states to `driver_state`
 /// when given. Returns (frames written, records skipped).
+#[allow(clippy::too_many_arguments)]
 fn predict_one(
     model: &GazeModel,
     options: ValidPredictOptions,

@@ -14,8 +14,8 @@
 //! (`u = (θ − μθ)/σθ`, `v = (φ − μφ)/σφ`): along each ray the radial mass is closed-form
 //! (`e^{−r0²/2} − e^{−r1²/2}`) between the ray's zone-boundary crossings, which are found by
 //! sphere tracing with the classification's margin and a root of the zone's boundary function
-//! (module `polar`); the rays are integrated by adaptive Simpson over the ray angle. About 100
-//! times faster than the adaptive grid it replaced (module `quadrature`, kept as
+//! (module `polar`); the rays are integrated by adaptive Simpson over the ray angle. 2.5–5
+//! times faster in CPU time than the adaptive grid it replaced (BENCHMARKS.md) (module `quadrature`, kept as
 //! [`ZoneSet::masses_reference`]: the tests' reference and the method of polygon zones), with
 //! which it agrees to 1e-3 (tested on random distributions and head positions). Both sum to 1
 //! and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow

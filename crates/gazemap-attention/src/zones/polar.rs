@@ -13,7 +13,7 @@
 //! boundary function (best cosine to one of its markers minus the best cosine to another
 //! zone's marker or to the cut-off) by the Illinois method, to 1e-7 σ. The rays are integrated
 //! over α by adaptive Simpson's rule from 8 base intervals, split while the midpoint ray
-//! differs from the interpolation of its neighbours (per-interval estimate 5e-5, at most 8
+//! differs from the interpolation of its neighbours (per-interval estimate 4e-4, at most 8
 //! levels: a boundary through the mean, where the per-ray masses jump, is resolved to 1/2048
 //! of the circle). A frame whose mean's margin exceeds the whole disk's angular radius takes
 //! one classification. Zone sets with polygons use the reference grid.
@@ -37,7 +37,7 @@ const BASE_INTERVALS: usize = 8;
 /// Most halvings of a base interval.
 const MAX_DEPTH: usize = 8;
 /// Largest accepted `w · max_z |F_z(mid) − (F_z(a) + F_z(b))/2|` of an interval of weight `w`.
-const INTERVAL_TOL: f64 = 5e-5;
+const INTERVAL_TOL: f64 = 4e-4;
 /// Probe step along a ray where the margin is small, in standard deviations.
 const PROBE: f64 = 0.25;
 /// Width of the bracket of a boundary crossing, in standard deviations.
@@ -323,8 +323,8 @@ impl ZoneSet {
         work.near_zones = near_zones;
     }
 
-    /// The zone masses by the reference adaptive grid of the normalized square (about 100
-    /// times slower than [`ZoneSet::masses`]; the reference of its tests, and the method of
+    /// The zone masses by the reference adaptive grid of the normalized square (2.5–5 times
+    /// slower than [`ZoneSet::masses`]; the reference of its tests, and the method of
     /// zone sets with polygons). Sums to 1.
     pub fn masses_reference(
         &self,
