@@ -535,3 +535,114 @@ fn tags_detect_reports_a_corrupt_image_and_goes_on() {
         .expect("the good image is still processed");
     assert_eq!(good_entry["detections"].as_array().unwrap().len(), 10);
 }
+
+/// The frames CSV's rows as (driver, phase, frame, target, pose: [x, y, z, pitch, yaw, roll]).
+type PoseRow = (String, String, u64, String, Option<[f64; 6]>);
+
+fn pose_rows(path: &Path) -> Vec<PoseRow> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|line| {
+            let f: Vec<&str> = line.split(',').collect();
+            let pose = (f[5..11].iter().all(|v| !v.is_empty()))
+                .then(|| std::array::from_fn(|k| f[5 + k].parse::<f64>().unwrap()));
+            (
+                f[0].to_owned(),
+                f[1].to_owned(),
+                f[2].parse().unwrap(),
+                f[4].to_owned(),
+                pose,
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn simulate_video_then_headpose_with_labels_recovers_the_studys_poses() {
+    // One driver, one look per marker, 2 frames per second: a short video of the protocol,
+    // rendered at the true head poses; `headpose --labels` joins the measured poses back.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(
+        &config,
+        "[drivers]\ncount = 1\nmale = 1\n\n[study]\nlooks_per_marker = 1\nframe_rate_hz = 2.0\n",
+    )
+    .unwrap();
+    let sim = dir.path().join("sim");
+    let video = sim.join("video");
+    let out = gazemap(&[
+        "simulate",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        sim.to_str().unwrap(),
+        "--video",
+        video.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let labels = video.join("labels.csv");
+    let png = std::fs::read_dir(&video)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "png")
+        })
+        .count();
+    let label_rows = std::fs::read_to_string(&labels).unwrap().lines().count() - 1;
+    assert!(
+        png > 20 && png == label_rows,
+        "{png} frames, {label_rows} labels"
+    );
+    let measured = dir.path().join("headpose.csv");
+    let out = gazemap(&[
+        "headpose",
+        "--frames",
+        video.to_str().unwrap(),
+        "--camera",
+        example("driver_camera.json").to_str().unwrap(),
+        "--headband",
+        example("headband.json").to_str().unwrap(),
+        "--labels",
+        labels.to_str().unwrap(),
+        "--out",
+        measured.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    // Row for row the study's frames (same driver, phase, frame, target), with a pose in
+    // (almost) every frame, near the study's: the study's poses carry the simulator's headband
+    // noise (about 1° and a few mm), the video's the vision pipeline's error (0.3° median), so
+    // a convention or sign error (tens of degrees) or a shifted join cannot pass.
+    let study = pose_rows(&sim.join("frames.csv"));
+    let video_rows = pose_rows(&measured);
+    assert_eq!(study.len(), video_rows.len());
+    let mut posed = 0;
+    for (s, v) in study.iter().zip(&video_rows) {
+        assert_eq!((&s.0, &s.1, s.2, &s.3), (&v.0, &v.1, v.2, &v.3));
+        if let (Some(a), Some(b)) = (s.4, v.4) {
+            posed += 1;
+            for k in 0..3 {
+                assert!(
+                    (a[k] - b[k]).abs() < 0.03,
+                    "frame {}: position {k}: {a:?} vs {b:?}",
+                    s.2
+                );
+            }
+            for k in 3..6 {
+                assert!(
+                    (a[k] - b[k]).abs() < 6.0,
+                    "frame {}: angle {k}: {a:?} vs {b:?}",
+                    s.2
+                );
+            }
+        }
+    }
+    assert!(
+        posed * 100 >= study.len() * 95,
+        "{posed} of {} frames with a pose",
+        study.len()
+    );
+}

@@ -552,7 +552,14 @@ mod tests {
             };
             let g = |s: f64, rng: &mut ChaCha8Rng| s * (rng.random::<f64>() - 0.5) * 3.46;
             let (yaw, pitch) = (-3.0 + dy + g(2.0, &mut rng), 2.0 + dp + g(2.0, &mut rng));
-            e.push(&pose([0.0, 0.0, 0.7, pitch.to_radians(), yaw.to_radians(), 0.0]));
+            e.push(&pose([
+                0.0,
+                0.0,
+                0.7,
+                pitch.to_radians(),
+                yaw.to_radians(),
+                0.0,
+            ]));
             let tracked = e.track().unwrap();
             assert_eq!(e.tracked(), Some(tracked));
             if k.is_power_of_two() || k % ROAD_SEARCH_EVERY == 0 {
