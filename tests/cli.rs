@@ -560,8 +560,9 @@ fn pose_rows(path: &Path) -> Vec<PoseRow> {
 
 #[test]
 fn simulate_video_then_headpose_with_labels_recovers_the_studys_poses() {
-    // One driver, one look per marker, 2 frames per second: a short video of the protocol,
-    // rendered at the true head poses; `headpose --labels` joins the measured poses back.
+    // One driver, one look per marker, 2 frames per second (the slowest rate at which a
+    // fixation still spans a frame): a 319-frame video of the protocol, rendered at the true
+    // head poses (labels beside the frames CSV); `headpose --labels` joins the poses back.
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("tiny.toml");
     std::fs::write(
@@ -581,7 +582,7 @@ fn simulate_video_then_headpose_with_labels_recovers_the_studys_poses() {
         video.to_str().unwrap(),
     ]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let labels = video.join("labels.csv");
+    let labels = sim.join("labels.csv");
     let png = std::fs::read_dir(&video)
         .unwrap()
         .filter(|e| {

@@ -10,9 +10,7 @@ use std::io::Read;
 use std::path::Path;
 
 use crate::import::convention::Convention;
-use crate::import::{
-    CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index, record_line,
-};
+use crate::import::{CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index};
 use crate::{FormatError, FrameRecord, atomic};
 
 const NAMES: [&str; 10] = [
@@ -74,13 +72,7 @@ fn parse(
     options: &GenericOptions,
     record: &csv::StringRecord,
 ) -> TrackerRow {
-    let f = Fields {
-        path,
-        line: record_line(record),
-        record,
-        index,
-        names: &NAMES,
-    };
+    let f = Fields::new(path, record, index, &NAMES);
     let frame = match f.index_value(0) {
         Ok(v) => v,
         Err(error) => return TrackerRow::Rejected { frame: None, error },

@@ -24,7 +24,6 @@ use crate::error::Location;
 use crate::import::convention::{AngleUnit, Axes, Convention, EulerOrder, LengthUnit};
 use crate::import::{
     CsvRows, Fields, MissingReason, PARSE_BATCH, TrackerFrame, TrackerRow, column_index,
-    record_line,
 };
 
 /// MediaPipe's convention: centimetres, OpenGL camera axes, canonical face model axes
@@ -351,13 +350,7 @@ impl<R: Read> MediaPipeCsvReader<R> {
 
 /// One record of a MediaPipe matrices CSV.
 fn parse_csv(path: &Path, index: &[Option<usize>], record: &csv::StringRecord) -> TrackerRow {
-    let f = Fields {
-        path,
-        line: record_line(record),
-        record,
-        index,
-        names: &CSV_NAMES,
-    };
+    let f = Fields::new(path, record, index, &CSV_NAMES);
     let frame = match f.index_value(0) {
         Ok(v) => v,
         Err(error) => return TrackerRow::Rejected { frame: None, error },

@@ -279,6 +279,25 @@ pub(crate) struct Fields<'a> {
     pub names: &'a [&'a str],
 }
 
+impl<'a> Fields<'a> {
+    /// The fields of `record` (its line for messages), by the columns `index` found in the
+    /// header for `names`.
+    pub fn new(
+        path: &'a Path,
+        record: &'a csv::StringRecord,
+        index: &'a [Option<usize>],
+        names: &'a [&'a str],
+    ) -> Self {
+        Fields {
+            path,
+            line: record_line(record),
+            record,
+            index,
+            names,
+        }
+    }
+}
+
 impl Fields<'_> {
     /// The text of column `k` (empty when the column is absent).
     pub fn text(&self, k: usize) -> &str {

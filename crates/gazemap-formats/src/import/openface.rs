@@ -16,9 +16,7 @@ use std::path::Path;
 
 use crate::FormatError;
 use crate::import::convention::{AngleUnit, Axes, Convention, EulerOrder, LengthUnit};
-use crate::import::{
-    CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index, record_line,
-};
+use crate::import::{CsvRows, Fields, MissingReason, TrackerFrame, TrackerRow, column_index};
 
 /// OpenFace's convention: `XYZ` (`R = Rx·Ry·Rz`), radians, millimetres, OpenCV camera, head
 /// axes x-left, y-down, z-backward (the same as gazemap's head frame).
@@ -108,13 +106,7 @@ fn parse(
     options: &OpenFaceOptions,
     record: &csv::StringRecord,
 ) -> TrackerRow {
-    let f = Fields {
-        path,
-        line: record_line(record),
-        record,
-        index,
-        names: &NAMES,
-    };
+    let f = Fields::new(path, record, index, &NAMES);
     if f.has(FACE_ID) {
         match f.index_value(FACE_ID) {
             Ok(id) if id != options.face_id => return TrackerRow::OtherFace,
