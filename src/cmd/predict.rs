@@ -290,16 +290,14 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
             "frames",
             |job, tick| {
                 let label = format!("{}: ", job.input.display());
-                let (n, skipped) = predict_one(
-                    &model,
+                let run = Run {
+                    model: &model,
                     options,
-                    setup.clone(),
-                    None,
+                    setup: setup.clone(),
+                    driver_state: None,
                     zones,
-                    &job.input,
-                    &job.output,
-                    &label,
-                )?;
+                };
+                let (n, skipped) = predict_one(run, &job.input, &job.output, &label)?;
                 tick(n as u64);
                 Ok(crate::cmd::batch::Done {
                     code: if skipped == 0 {
@@ -314,16 +312,14 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     };
     let stdin_name = Path::new("-");
     if args.out != stdin_name {
-        let (n, skipped) = predict_one(
-            &model,
+        let run = Run {
+            model: &model,
             options,
             setup,
-            args.driver_state.as_deref(),
+            driver_state: args.driver_state.as_deref(),
             zones,
-            frames,
-            &args.out,
-            "",
-        )?;
+        };
+        let (n, skipped) = predict_one(run, frames, &args.out, "")?;
         writeln!(
             std::io::stderr().lock(),
             "predicted {n} frames; wrote {}",
@@ -338,17 +334,14 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     // Standard output is line-buffered: one write per record, at camera rate.
     let stdout = std::io::stdout();
     let mut lock = stdout.lock();
-    let skipped = predict_stream(
-        &model,
+    let run = Run {
+        model: &model,
         options,
         setup,
-        args.driver_state.as_deref(),
+        driver_state: args.driver_state.as_deref(),
         zones,
-        frames,
-        &mut lock,
-        "",
-    )?
-    .1;
+    };
+    let skipped = predict_stream(run, frames, &mut lock, "")?.1;
     // Every good record is written; a skipped one makes the run exit 2 all the same, so a
     // batch script notices (the rule of every command that reads a stream of records).
     Ok(if skipped == 0 {
@@ -385,37 +378,42 @@ fn with_attention(
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into the file `out`
 /// (atomically: a failed run leaves no file), and saves the driver states to `driver_state`
 /// when given. Returns (frames written, records skipped).
-#[allow(clippy::too_many_arguments)]
 fn predict_one(
-    model: &GazeModel,
-    options: ValidPredictOptions,
-    setup: StreamSetup,
-    driver_state: Option<&Path>,
-    zones: Option<&gazemap_attention::ZoneSet>,
+    run: Run<'_>,
     frames: &Path,
     out: &Path,
     label: &str,
 ) -> anyhow::Result<(usize, usize)> {
-    gazemap_formats::write_atomic_with(out, |w| {
-        predict_stream(model, options, setup, driver_state, zones, frames, w, label)
-    })
+    gazemap_formats::write_atomic_with(out, |w| predict_stream(run, frames, w, label))
+}
+
+/// What one prediction run over an input uses: the model, the options, the stream's setup,
+/// where to save the driver states, and the zones to filter (if any).
+struct Run<'a> {
+    model: &'a GazeModel,
+    options: ValidPredictOptions,
+    setup: StreamSetup,
+    driver_state: Option<&'a Path>,
+    zones: Option<&'a gazemap_attention::ZoneSet>,
 }
 
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into `out`, one JSON
 /// line per frame, flushed after each batch, and saves the driver states to `driver_state`
 /// when given; with `zones`, each record gains the zone filtering's "attention". Returns
 /// (frames written, records skipped).
-#[allow(clippy::too_many_arguments)]
 fn predict_stream(
-    model: &GazeModel,
-    options: ValidPredictOptions,
-    setup: StreamSetup,
-    driver_state: Option<&Path>,
-    zones: Option<&gazemap_attention::ZoneSet>,
+    run: Run<'_>,
     frames: &Path,
     out: &mut dyn Write,
     label: &str,
 ) -> anyhow::Result<(usize, usize)> {
+    let Run {
+        model,
+        options,
+        setup,
+        driver_state,
+        zones,
+    } = run;
     let stdin_name = Path::new("-");
     let input: Box<dyn std::io::Read> = if frames == stdin_name {
         Box::new(std::io::stdin().lock())
