@@ -534,6 +534,36 @@ fn a_driver_state_saved_by_predict_calibrates_the_driver_from_the_first_frame() 
     assert!(lines.iter().all(
         |r| r["calibrating"] == false && (r["missing"] == true || r.get("theta_deg").is_some())
     ));
+    // A segment marked in the optional `calibration` column (the first 100 frames): held back,
+    // then calibrating; every later frame is not. With a second source it is a usage error.
+    let mut marked = String::new();
+    for (i, line) in input.lines().enumerate() {
+        let flag = match i {
+            0 => "calibration",
+            1..=100 => "1",
+            _ => "0",
+        };
+        marked.push_str(&format!("{line},{flag}\n"));
+    }
+    std::fs::write(&input_file, &marked).unwrap();
+    let column = [
+        "--pose-normalization",
+        "calibration",
+        "--calibration-column",
+    ];
+    let o = predict_file(small_model(), &column);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 400);
+    for (i, r) in lines.iter().enumerate() {
+        assert_eq!(r["calibrating"], i < 100, "record {i}: {r}");
+    }
+    let o = predict_file(
+        small_model(),
+        &[&column[..], &["--calibration-frames", "0:10"]].concat(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("give one of"), "{}", stderr(&o));
 }
 
 #[test]

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::ValueEnum;
 use gazemap_formats::{FormatError, FramesReader, read_frames, write_text_atomic};
-use gazemap_study::driver_state::{states_from_json, states_to_json};
+use gazemap_study::driver_state::{CalibrationSegment, states_from_json, states_to_json};
 use gazemap_study::normalize::group_stats;
 use gazemap_study::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization};
 use gazemap_study::stream::{DEFAULT_WARMUP, Outcome, PredictedFrame, ValidPredictOptions};
@@ -50,7 +50,9 @@ use crate::exit::UsageError;
 ///   eq1: Eq. 1 with the statistics above (the paper).
 ///   calibration: Eq. 1's statistics from a calibration segment: --calibration CSV (e.g. the
 ///     driver's protocol recording; the driver is calibrated from the first frame) or
-///     --calibration-frames START:END of the input (held back until the segment ends).
+///     --calibration-frames START:END of the input, or --calibration-column (the frames the
+///     input marks in its `calibration` column; docs/formats.md): held back until the
+///     segment ends.
 ///   road-anchored: the driver's road-ahead pose (robust mode of the head's yaw/pitch) and
 ///     the training drivers' pooled spread; offset: the pose minus the road-ahead pose. Both
 ///     predict from the first frame with the road pose found so far; in running mode a
@@ -133,6 +135,11 @@ pub struct PredictArgs {
     /// "calibrating"), every later frame uses its statistics.
     #[arg(long, value_name = "START:END", value_parser = parse_frame_range)]
     pub calibration_frames: Option<(u64, u64)>,
+    /// Calibration: the frames marked 1 in the input's optional `calibration` column are each
+    /// driver's and phase's calibration segment (e.g. an announced calibration period); the
+    /// driver's frames are held back until its first unmarked frame after the segment.
+    #[arg(long)]
+    pub calibration_column: bool,
     /// Per-driver normalization state (JSON, docs/formats.md): read at the start if the file
     /// exists (a known driver is then calibrated from the first frame), written at the end
     /// with every driver seen.
@@ -179,24 +186,32 @@ fn predict_setup(args: &PredictArgs, model: &GazeModel) -> anyhow::Result<Stream
     let method = args
         .pose_normalization
         .map_or(model.pose_normalization(), PoseNormalization::from);
-    let calibration_given = args.calibration.is_some() || args.calibration_frames.is_some();
-    if calibration_given && method != PoseNormalization::Calibration {
+    let sources = usize::from(args.calibration.is_some())
+        + usize::from(args.calibration_frames.is_some())
+        + usize::from(args.calibration_column);
+    if sources > 0 && method != PoseNormalization::Calibration {
         return Err(UsageError(format!(
-            "--calibration and --calibration-frames belong to --pose-normalization calibration \
-             (this prediction uses {})",
+            "--calibration, --calibration-frames and --calibration-column belong to \
+             --pose-normalization calibration (this prediction uses {})",
             method.as_str()
         ))
         .into());
     }
-    if args.calibration.is_some() && args.calibration_frames.is_some() {
-        return Err(
-            UsageError("give --calibration or --calibration-frames, not both".to_owned()).into(),
-        );
+    if sources > 1 {
+        return Err(UsageError(
+            "give one of --calibration, --calibration-frames, --calibration-column".to_owned(),
+        )
+        .into());
     }
+    let segment = match (args.calibration_frames, args.calibration_column) {
+        (Some((start, end)), _) => Some(CalibrationSegment::Frames { start, end }),
+        (None, true) => Some(CalibrationSegment::Column),
+        (None, false) => None,
+    };
     let mut setup = StreamSetup {
         method: Some(method),
         warmup_s: args.warmup_s,
-        calibration_frames: args.calibration_frames,
+        calibration_segment: segment,
         keep_states: args.driver_state.is_some(),
         ..StreamSetup::default()
     };

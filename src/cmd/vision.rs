@@ -709,6 +709,7 @@ fn headpose_one(
                             pose: None,
                             tags_used: 0,
                             residual: None,
+                            calibration: false,
                         }
                     }
                 };

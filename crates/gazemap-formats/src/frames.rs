@@ -48,6 +48,11 @@ const TAGS_USED: usize = 11;
 const RESIDUAL: usize = 12;
 const MISSING: usize = 13;
 
+/// The optional column of a frames file: `1` on the frames of the driver's calibration segment
+/// (issue 16: e.g. an announced calibration period of a drive). Writers leave it out; a reader
+/// without it reads every frame as outside the segment.
+pub const CALIBRATION_COLUMN: &str = "calibration";
+
 /// The phase of the study a frame belongs to (Section III of the paper).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
@@ -111,6 +116,9 @@ pub struct FrameRecord {
     /// RMS angular spread of the per-tag head rotations around the fused one, radians (the
     /// `residual_deg` column, converted when read and written).
     pub residual: Option<f64>,
+    /// The frame belongs to its driver's calibration segment (the optional
+    /// [`CALIBRATION_COLUMN`]; false when the file has no such column).
+    pub calibration: bool,
 }
 
 impl FrameRecord {
@@ -126,6 +134,8 @@ pub struct FramesReader<R: Read> {
     csv: csv::Reader<R>,
     /// Position of each of FRAME_COLUMNS in the file's header.
     index: [usize; FRAME_COLUMNS.len()],
+    /// Position of the optional [`CALIBRATION_COLUMN`], when the file has it.
+    calibration: Option<usize>,
     known_markers: Option<BTreeSet<u32>>,
     record: csv::StringRecord,
     done: bool,
@@ -145,7 +155,8 @@ impl FramesReader<File> {
 
 impl<R: Read> FramesReader<R> {
     /// Reads frames from any reader (`path` names it in messages, e.g. `-` for stdin) and checks
-    /// the header: every column present once, no unknown column.
+    /// the header: every column present once, no unknown column (the optional
+    /// [`CALIBRATION_COLUMN`] at most once).
     pub fn from_reader(path: &Path, reader: R) -> Result<Self, FormatError> {
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
@@ -154,12 +165,25 @@ impl<R: Read> FramesReader<R> {
             .from_reader(reader);
         let header = csv.headers().map_err(|e| csv_error(path, &e))?.clone();
         let mut index = [usize::MAX; FRAME_COLUMNS.len()];
+        let mut calibration = None;
         for (pos, name) in header.iter().enumerate() {
+            if name == CALIBRATION_COLUMN {
+                if calibration.replace(pos).is_some() {
+                    return Err(FormatError::DuplicateColumn {
+                        path: path.to_path_buf(),
+                        column: name.to_owned(),
+                    });
+                }
+                continue;
+            }
             let Some(k) = FRAME_COLUMNS.iter().position(|c| *c == name) else {
                 return Err(FormatError::UnexpectedColumn {
                     path: path.to_path_buf(),
                     column: name.to_owned(),
-                    expected: FRAME_COLUMNS.join(","),
+                    expected: format!(
+                        "{} (and optionally {CALIBRATION_COLUMN})",
+                        FRAME_COLUMNS.join(",")
+                    ),
                 });
             };
             if index[k] != usize::MAX {
@@ -181,6 +205,7 @@ impl<R: Read> FramesReader<R> {
             path: path.to_path_buf(),
             csv,
             index,
+            calibration,
             known_markers: None,
             record: csv::StringRecord::new(),
             done: false,
@@ -259,6 +284,19 @@ impl<R: Read> FramesReader<R> {
             "1" | "true" => true,
             _ => return Err(bad(MISSING, "must be 0 or 1 (or false/true)".to_owned())),
         };
+        let calibration = match self.calibration.map(|k| self.record.get(k).unwrap_or("")) {
+            None | Some("" | "0" | "false") => false,
+            Some("1" | "true") => true,
+            Some(value) => {
+                return Err(FormatError::BadField {
+                    path: self.path.clone(),
+                    line,
+                    column: CALIBRATION_COLUMN.to_owned(),
+                    value: value.to_owned(),
+                    reason: "must be 0 or 1 (or false/true; empty for 0)".to_owned(),
+                });
+            }
+        };
         let tags_used = match field(TAGS_USED) {
             "" if missing => 0,
             text => text
@@ -297,6 +335,7 @@ impl<R: Read> FramesReader<R> {
             pose,
             tags_used,
             residual,
+            calibration,
         })
     }
 }
@@ -385,19 +424,32 @@ pub fn read_frames(path: &Path, markers: Option<&MarkerSet>) -> Result<FramesFil
 /// quoted as the CSV rules require (a comma, a quote or a line break in it).
 pub struct FramesWriter<W: Write> {
     out: std::io::BufWriter<W>,
+    /// Whether rows carry the optional [`CALIBRATION_COLUMN`] (last).
+    calibration: bool,
     line: Vec<u8>,
     floats: ryu::Buffer,
     ints: itoa::Buffer,
 }
 
 impl<W: Write> FramesWriter<W> {
-    /// Starts a frames CSV on `out` and writes the header.
+    /// Starts a frames CSV on `out` and writes the header (the fixed columns only).
     pub fn new(out: W) -> std::io::Result<Self> {
+        Self::with_columns(out, false)
+    }
+
+    /// Starts a frames CSV whose rows also carry the [`CALIBRATION_COLUMN`] when
+    /// `calibration` is true.
+    pub fn with_columns(out: W, calibration: bool) -> std::io::Result<Self> {
         let mut out = std::io::BufWriter::with_capacity(1 << 16, out);
         out.write_all(FRAME_COLUMNS.join(",").as_bytes())?;
+        if calibration {
+            out.write_all(b",")?;
+            out.write_all(CALIBRATION_COLUMN.as_bytes())?;
+        }
         out.write_all(b"\n")?;
         Ok(Self {
             out,
+            calibration,
             line: Vec::with_capacity(256),
             floats: ryu::Buffer::new(),
             ints: itoa::Buffer::new(),
@@ -405,9 +457,27 @@ impl<W: Write> FramesWriter<W> {
     }
 
     /// Writes one record. Floats are written with the shortest text that reads back exactly.
+    /// A record of the calibration segment on a writer without the column is an error
+    /// (`InvalidInput`), not a silently dropped flag.
     pub fn write(&mut self, r: &FrameRecord) -> std::io::Result<()> {
+        if r.calibration && !self.calibration {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "frame {} of driver {} is in the calibration segment, but the frames file \
+                     has no {CALIBRATION_COLUMN} column",
+                    r.frame, r.driver
+                ),
+            ));
+        }
         self.line.clear();
-        push_record(&mut self.line, &mut self.floats, &mut self.ints, r);
+        push_record(
+            &mut self.line,
+            &mut self.floats,
+            &mut self.ints,
+            r,
+            self.calibration,
+        );
         self.out.write_all(&self.line)
     }
 
@@ -428,6 +498,7 @@ fn push_record(
     floats: &mut ryu::Buffer,
     ints: &mut itoa::Buffer,
     r: &FrameRecord,
+    calibration_column: bool,
 ) {
     push_text_field(line, &r.driver);
     line.push(b',');
@@ -463,7 +534,11 @@ fn push_record(
     if let Some(v) = r.residual {
         push_float(line, floats, v.to_degrees());
     }
-    line.extend_from_slice(if r.is_missing() { b",1\n" } else { b",0\n" });
+    line.extend_from_slice(if r.is_missing() { b",1" } else { b",0" });
+    if calibration_column {
+        line.extend_from_slice(if r.calibration { b",1" } else { b",0" });
+    }
+    line.push(b'\n');
 }
 
 /// Appends `v` as `f64`'s `Display` writes it (shortest round-trip digits, no exponent), through
@@ -508,14 +583,18 @@ fn push_text_field(line: &mut Vec<u8>, text: &str) {
 /// Writes a whole frames file atomically. The rows are formatted in parallel (rayon), a window
 /// of [`WRITE_WINDOW`] records at a time in chunks of [`WRITE_CHUNK`], and written in order:
 /// the same bytes as [`FramesWriter::write`] row by row, at about the cores' multiple of its
-/// speed (the formatting of the floats is most of an import's writing).
+/// speed (the formatting of the floats is most of an import's writing). The
+/// [`CALIBRATION_COLUMN`] is written when a record is in a calibration segment.
 pub fn write_frames<'a>(
     path: &Path,
     records: impl IntoIterator<Item = &'a FrameRecord>,
 ) -> Result<(), FormatError> {
     use rayon::prelude::*;
+    let records: Vec<&FrameRecord> = records.into_iter().collect();
+    let calibration = records.iter().any(|r| r.calibration);
     atomic::write_atomic(path, |out| {
-        let mut w = FramesWriter::new(out).map_err(atomic::write_error(path))?;
+        let mut w =
+            FramesWriter::with_columns(out, calibration).map_err(atomic::write_error(path))?;
         let mut records = records.into_iter().peekable();
         let mut window: Vec<&FrameRecord> = Vec::with_capacity(WRITE_WINDOW);
         while records.peek().is_some() {
@@ -527,7 +606,7 @@ pub fn write_frames<'a>(
                     let (mut floats, mut ints) = (ryu::Buffer::new(), itoa::Buffer::new());
                     let mut text = Vec::with_capacity(96 * chunk.len());
                     for r in chunk {
-                        push_record(&mut text, &mut floats, &mut ints, r);
+                        push_record(&mut text, &mut floats, &mut ints, r, calibration);
                     }
                     text
                 })

@@ -220,6 +220,7 @@ pub fn labelled_frames(
                 pose: m.pose,
                 tags_used: m.tags_used,
                 residual: m.residual.filter(|_| m.pose.is_some()),
+                calibration: false,
             }
         })
         .collect();

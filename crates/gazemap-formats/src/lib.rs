@@ -55,8 +55,8 @@ pub use camera::{CAMERA_SCHEMA, CameraFile};
 pub use check::{CheckedFile, check_file};
 pub use error::{FormatError, Location};
 pub use frames::{
-    FRAME_COLUMNS, FrameRecord, FramesFile, FramesReader, FramesWriter, Phase, read_frames,
-    write_frames,
+    CALIBRATION_COLUMN, FRAME_COLUMNS, FrameRecord, FramesFile, FramesReader, FramesWriter, Phase,
+    read_frames, write_frames,
 };
 pub use headband::{HEADBAND_SCHEMA, Headband};
 pub use json::{create_output_dir, open_input, read_bytes, read_text};

@@ -118,6 +118,69 @@ fn header_problems_are_errors_naming_the_column() {
     assert!(matches!(&dup, FormatError::DuplicateColumn { column, .. } if column == "driver"));
 }
 
+/// The optional `calibration` column (issue 16): read when present (0/1/false/true/empty), every
+/// frame outside the segment when absent, a bad value an error on its row only, written back by
+/// `write_frames` when a record is in a segment, and refused by a writer without the column.
+#[test]
+fn the_optional_calibration_column_marks_the_segment() {
+    let text = format!(
+        "calibration,{}\n1,{GOOD_ROW}\n,{GOOD_ROW}\n0,{GOOD_ROW}\ntrue,{GOOD_ROW}\nyes,{GOOD_ROW}\n",
+        header()
+    );
+    let results: Vec<_> = FramesReader::from_reader(Path::new("t.csv"), text.as_bytes())
+        .unwrap()
+        .collect();
+    assert_eq!(results.len(), 5);
+    let flags: Vec<Option<bool>> = results
+        .iter()
+        .map(|r| r.as_ref().ok().map(|r| r.calibration))
+        .collect();
+    assert_eq!(
+        flags,
+        [Some(true), Some(false), Some(false), Some(true), None]
+    );
+    match results[4].as_ref().unwrap_err() {
+        FormatError::BadField {
+            line,
+            column,
+            value,
+            ..
+        } => {
+            assert_eq!(
+                (*line, column.as_str(), value.as_str()),
+                (6, "calibration", "yes")
+            );
+        }
+        other => panic!("unexpected error {other:?}"),
+    }
+    let plain = format!("{}\n{GOOD_ROW}\n", header());
+    let r = read_frames_text(&plain);
+    assert!(!r.calibration, "no column: outside the segment");
+
+    let records: Vec<FrameRecord> = results.into_iter().filter_map(Result::ok).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f.csv");
+    write_frames(&path, &records).unwrap();
+    let back = read_frames(&path, None).unwrap();
+    assert_eq!(back.records, records, "the flag survives a round trip");
+    let mut w = FramesWriter::new(Vec::new()).unwrap();
+    let err = w.write(&records[0]).unwrap_err();
+    assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput, "{err}");
+    let doubled = format!("calibration,{},calibration\n", header());
+    assert!(matches!(
+        FramesReader::from_reader(Path::new("t.csv"), doubled.as_bytes()).err(),
+        Some(FormatError::DuplicateColumn { .. })
+    ));
+}
+
+fn read_frames_text(text: &str) -> FrameRecord {
+    FramesReader::from_reader(Path::new("t.csv"), text.as_bytes())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+}
+
 #[test]
 fn record_problems_are_reported_and_skipped() {
     let rows = [
@@ -190,23 +253,27 @@ fn arb_record() -> impl Strategy<Value = FrameRecord> {
         )),
         0u32..17,
         prop::option::of(0.0f64..10.0),
+        prop::bool::weighted(0.1),
     )
         .prop_map(
-            |(driver, parked, frame, time_s, target, pose, tags_used, residual)| FrameRecord {
-                driver,
-                phase: if parked {
-                    Phase::Parked
-                } else {
-                    Phase::Driving
-                },
-                frame,
-                time_s,
-                target,
-                pose: pose.map(|(p, a)| {
-                    HeadPose::new(Vector3::from(p), EulerAngles::new(a[0], a[1], a[2]))
-                }),
-                tags_used,
-                residual,
+            |(driver, parked, frame, time_s, target, pose, tags_used, residual, calibration)| {
+                FrameRecord {
+                    driver,
+                    phase: if parked {
+                        Phase::Parked
+                    } else {
+                        Phase::Driving
+                    },
+                    frame,
+                    time_s,
+                    target,
+                    pose: pose.map(|(p, a)| {
+                        HeadPose::new(Vector3::from(p), EulerAngles::new(a[0], a[1], a[2]))
+                    }),
+                    tags_used,
+                    residual,
+                    calibration,
+                }
             },
         )
 }
@@ -224,6 +291,7 @@ proptest! {
         for (a, b) in records.iter().zip(&back.records) {
             prop_assert_eq!(&a.driver, &b.driver);
             prop_assert_eq!((a.phase, a.frame, a.target, a.tags_used), (b.phase, b.frame, b.target, b.tags_used));
+            prop_assert_eq!(a.calibration, b.calibration);
             prop_assert_eq!(a.time_s, b.time_s);
             // Radians → degrees → radians: a few ulps.
             match (a.residual, b.residual) {
@@ -471,6 +539,7 @@ proptest! {
         let mut f = floats.iter().cycle().copied();
         for (r, d) in records.iter_mut().zip(&drivers) {
             r.driver = d.clone();
+            r.calibration = false;
             r.time_s = f.next().unwrap();
             r.residual = r.residual.map(|_| f.next().unwrap());
             if let Some(p) = &mut r.pose {
@@ -535,6 +604,7 @@ fn write_frames_in_parallel_writes_what_the_row_writer_writes() {
             }),
             tags_used: (k % 4) as u32,
             residual: (k % 3 == 0).then_some(k as f64 * 1e-7),
+            calibration: false,
         })
         .collect();
     let dir = tempfile::tempdir().unwrap();

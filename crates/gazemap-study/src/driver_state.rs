@@ -22,6 +22,32 @@ pub const DRIVER_STATE_SCHEMA: &str = "gazemap.driver_state/1";
 /// driving (a pause, another recording).
 pub const MAX_FRAME_GAP_S: f64 = 1.0;
 
+/// Which frames of an input are each driver's calibration segment (`--pose-normalization
+/// calibration` in a stream): the first segment of each driver and phase gives its statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibrationSegment {
+    /// The frames `[start, end)` of each driver and phase (`--calibration-frames START:END`).
+    Frames {
+        /// First frame of the segment.
+        start: u64,
+        /// First frame after it.
+        end: u64,
+    },
+    /// The frames the input marks in its `calibration` column (`--calibration-column`): the
+    /// segment ends at the driver's first unmarked frame after a marked one.
+    Column,
+}
+
+impl CalibrationSegment {
+    /// Whether a frame is in the segment.
+    pub fn contains(self, record: &FrameRecord) -> bool {
+        match self {
+            CalibrationSegment::Frames { start, end } => (start..end).contains(&record.frame),
+            CalibrationSegment::Column => record.calibration,
+        }
+    }
+}
+
 /// The normalization state of one driver and phase.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -61,13 +87,13 @@ impl DriverState {
     }
 
     /// Takes a frame: the clock for every frame with a pose; the accumulators for statistics
-    /// frames (`selected`); the calibration segment's for frames in `calibration_frames`
-    /// (`[start, end)`) while the calibration is not known.
+    /// frames (`selected`); the calibration segment's for frames in `segment` while the
+    /// calibration is not known.
     pub fn push(
         &mut self,
         record: &FrameRecord,
         selected: bool,
-        calibration_frames: Option<(u64, u64)>,
+        segment: Option<CalibrationSegment>,
     ) {
         let Some(pose) = &record.pose else {
             return;
@@ -86,9 +112,7 @@ impl DriverState {
             PoseNormalization::Eq1 => self.running.push(pose),
             PoseNormalization::RoadAnchored | PoseNormalization::Offset => self.road.push(pose),
             PoseNormalization::Calibration => {
-                if self.calibration.is_none()
-                    && calibration_frames.is_some_and(|(a, b)| (a..b).contains(&record.frame))
-                {
+                if self.calibration.is_none() && segment.is_some_and(|s| s.contains(record)) {
                     self.running.push(pose);
                 }
             }

@@ -34,7 +34,7 @@ use gazemap_formats::{FrameRecord, Phase};
 use gazemap_geometry::{GazeAngles, HeadPose};
 
 use crate::StudyError;
-use crate::driver_state::{DriverState, DriverStates};
+use crate::driver_state::{CalibrationSegment, DriverState, DriverStates};
 use crate::model::{GazeModel, PhaseModel, TargetFrame};
 use crate::normalize::{PoseStats, group_stats};
 use crate::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization, road_stats};
@@ -171,9 +171,10 @@ pub struct StreamSetup {
     /// Calibration segment: the statistics of each driver and phase from a calibration
     /// recording (e.g. the protocol), used from the first frame.
     pub calibration: BTreeMap<(String, Phase), PoseStats>,
-    /// Calibration segment: the frames `[start, end)` of each driver and phase of the input
-    /// that are its calibration (e.g. the first minutes of a drive).
-    pub calibration_frames: Option<(u64, u64)>,
+    /// Calibration segment: the frames of each driver and phase of the input that are its
+    /// calibration (a frames range, e.g. the first minutes of a drive, or the frames marked in
+    /// the input's `calibration` column); they are held back until the segment ends.
+    pub calibration_segment: Option<CalibrationSegment>,
     /// Saved states to continue from.
     pub states: DriverStates,
     /// Keep the driver states (to save them): the state path is used even for Eq. 1.
@@ -187,7 +188,7 @@ impl Default for StreamSetup {
             method: None,
             warmup_s: DEFAULT_WARMUP_S,
             calibration: BTreeMap::new(),
-            calibration_frames: None,
+            calibration_segment: None,
             states: DriverStates::new(),
             keep_states: false,
         }
@@ -254,7 +255,7 @@ impl<'m> StreamPredictor<'m> {
                 reason: "must be a non-negative number of seconds".to_owned(),
             });
         }
-        if let Some((a, b)) = setup.calibration_frames
+        if let Some(CalibrationSegment::Frames { start: a, end: b }) = setup.calibration_segment
             && a >= b
         {
             return Err(StudyError::InvalidModelOption {
@@ -524,7 +525,7 @@ impl StreamPredictor<'_> {
             .selects(r);
         let method = self.method;
         let from_file = self.setup.calibration.get(&Self::key(r)).copied();
-        let range = self.setup.calibration_frames;
+        let range = self.setup.calibration_segment;
         let state = self
             .setup
             .states
@@ -614,8 +615,18 @@ impl StreamPredictor<'_> {
                         Decision::Now(stats, false, why)
                     };
                 }
-                match self.setup.calibration_frames {
-                    Some((_, end)) if r.frame < end => Decision::Hold,
+                // Before the segment ends every frame is held: a range's frames before its end;
+                // a column's frames until the first unmarked frame after a marked one with a
+                // pose (frames before the segment starts are held too, and predicted with it).
+                let open = match self.setup.calibration_segment {
+                    Some(CalibrationSegment::Frames { end, .. }) => r.frame < end,
+                    Some(CalibrationSegment::Column) => {
+                        r.calibration || self.setup.states[&key].running.frames() == 0
+                    }
+                    None => false,
+                };
+                match self.setup.calibration_segment {
+                    Some(_) if open => Decision::Hold,
                     Some(_) => {
                         // The segment is over: its statistics, fixed from now on.
                         let c = self.setup.states[&key].running.stats();
@@ -679,7 +690,7 @@ impl StreamPredictor<'_> {
 
     fn finish_stateful(&mut self) -> Result<Vec<PredictedFrame>, StudyError> {
         // A calibration segment still open ends with the stream.
-        if self.method == PoseNormalization::Calibration && self.setup.calibration_frames.is_some()
+        if self.method == PoseNormalization::Calibration && self.setup.calibration_segment.is_some()
         {
             for s in self.setup.states.values_mut() {
                 if s.calibration.is_none() {

@@ -106,6 +106,7 @@ mod tests {
             pose,
             tags_used: 5,
             residual: None,
+            calibration: false,
         }
     }
 

@@ -24,6 +24,7 @@ use gazemap_geometry::GazeAngles;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
+use crate::driver_state::CalibrationSegment;
 use crate::model::{GazeModel, TargetFrame, ValidGazeModelParams};
 use crate::normalize::group_stats;
 use crate::pose_norm::PoseNormalization;
@@ -270,7 +271,10 @@ pub fn evaluate_transfer(
             }
             Some(CalibrationSource::DriveStart { seconds }) => {
                 let dt = drive.frames.get(1).map_or(1.0 / 30.0, |f| f.time_s);
-                setup.calibration_frames = Some((0, (seconds / dt).round().max(2.0) as u64));
+                setup.calibration_segment = Some(CalibrationSegment::Frames {
+                    start: 0,
+                    end: (seconds / dt).round().max(2.0) as u64,
+                });
             }
             None => {}
         }

@@ -310,5 +310,6 @@ pub fn frame_record(
             .map(gazemap_geometry::HeadPose::from_camera_from_head),
         tags_used: estimate.tags_used.len() as u32,
         residual: estimate.residual,
+        calibration: false,
     }
 }

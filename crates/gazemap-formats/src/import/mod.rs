@@ -219,6 +219,7 @@ pub fn to_frame_records(
                     pose: m.pose,
                     tags_used: 0,
                     residual: None,
+                    calibration: false,
                 });
             }
         }

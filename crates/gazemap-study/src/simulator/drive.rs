@@ -518,6 +518,7 @@ fn simulate_with(
             pose: reading.pose,
             tags_used: reading.tags_used,
             residual: reading.residual,
+            calibration: false,
         });
     }
     let road_camera = GazeAngles::from_direction(&camera_from_vehicle.transform_vector(&road))

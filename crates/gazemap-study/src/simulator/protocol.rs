@@ -301,6 +301,7 @@ impl DriverContext<'_> {
                 pose: reading.pose,
                 tags_used: reading.tags_used,
                 residual: reading.residual,
+                calibration: false,
             });
             truth.push(FrameTruth {
                 true_head: pose_of(&camera_from_true_head),

@@ -95,6 +95,7 @@ fn record(
         pose: Some(pose),
         tags_used: 9,
         residual: Some(0.5f64.to_radians()),
+        calibration: false,
     }
 }
 

@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 
 use gazemap_formats::{FrameRecord, Phase};
 use gazemap_geometry::HeadPose;
-use gazemap_study::driver_state::{states_from_json, states_to_json};
+use gazemap_study::driver_state::{CalibrationSegment, states_from_json, states_to_json};
 use gazemap_study::stream::{Outcome, PredictedFrame};
 use gazemap_study::{
     GazeModel, GazeModelParams, Normalization, NormalizationOptions, Normalizer, PoseNormalization,
@@ -83,6 +83,7 @@ fn synthetic_driver(id: &str, road_share: f64, n: usize, seed: u64) -> Vec<Frame
                 }))),
                 tags_used: 5,
                 residual: None,
+                calibration: false,
             }
         })
         .collect()
@@ -160,7 +161,7 @@ fn each_normalization_recovers_the_road_ahead_pose() {
     for frames in [&mostly_road, &half_road] {
         let setup = StreamSetup {
             method: Some(PoseNormalization::Calibration),
-            calibration_frames: Some((0, 16)),
+            calibration_segment: Some(CalibrationSegment::Frames { start: 0, end: 16 }),
             ..StreamSetup::default()
         };
         let (_, states) = run_with(model, Normalization::Whole, setup, frames);
@@ -382,6 +383,69 @@ fn streaming_and_whole_input_agree_at_the_end_of_a_stream() {
             predicted(&running.0[first + 5]).0,
             predicted(&whole.0[first + 5]).0
         );
+    }
+}
+
+/// A calibration segment marked in the frames' `calibration` column is the same segment as the
+/// frames range it marks: the same statistics, the same records (held back, then calibrating),
+/// in running and whole mode. A segment that starts later holds the frames before it too.
+#[test]
+fn a_calibration_column_marks_the_same_segment_as_a_frames_range() {
+    let model = driving_model(PoseNormalization::Eq1);
+    let frames = held_out_drive();
+    let (start, end) = (frames[40].frame, frames[340].frame);
+    let marked: Vec<FrameRecord> = frames
+        .iter()
+        .map(|r| FrameRecord {
+            calibration: (start..end).contains(&r.frame),
+            ..r.clone()
+        })
+        .collect();
+    let setup = |segment| StreamSetup {
+        method: Some(PoseNormalization::Calibration),
+        calibration_segment: Some(segment),
+        ..StreamSetup::default()
+    };
+    for normalization in [Normalization::Running { warmup: 150 }, Normalization::Whole] {
+        let by_range = run_with(
+            model,
+            normalization,
+            setup(CalibrationSegment::Frames { start, end }),
+            &frames,
+        );
+        let by_column = run_with(
+            model,
+            normalization,
+            setup(CalibrationSegment::Column),
+            &marked,
+        );
+        assert_eq!(
+            by_range.1, by_column.1,
+            "{normalization:?}: the same states"
+        );
+        let c = by_column.1.values().next().unwrap().calibration.unwrap();
+        let want = gazemap_study::PoseStats::of(
+            frames[40..340]
+                .iter()
+                .filter_map(|r| r.pose.as_ref())
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+        for i in 0..6 {
+            // Welford's running mean against the two-pass one.
+            assert_close("the segment's mean", c.mean[i], want.mean[i], 1e-12);
+        }
+        assert_eq!(by_range.0.len(), frames.len());
+        assert_eq!(
+            by_range.0, by_column.0,
+            "{normalization:?}: the same records"
+        );
+        if let Normalization::Running { .. } = normalization {
+            // Every frame up to the segment's end came held back (calibrating); the rest not.
+            for f in &by_column.0 {
+                assert_eq!(f.calibrating, f.frame < end, "frame {}", f.frame);
+            }
+        }
     }
 }
 
