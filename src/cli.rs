@@ -74,7 +74,7 @@ pub struct CheckArgs {
     pub markers: Option<PathBuf>,
 
     /// Report at most this many problems per file (the count of the rest is still given).
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    #[arg(long, default_value_t = crate::cmd::args::DEFAULT_MAX_ERRORS, value_name = "N")]
     pub max_errors: usize,
 }
 

@@ -22,6 +22,10 @@ impl From<PhaseArg> for Phase {
     }
 }
 
+/// How many problems of one input a command reports one by one before it only counts them
+/// (`--max-errors` of `formats check` and `import`).
+pub const DEFAULT_MAX_ERRORS: usize = 20;
+
 /// The flag value of a library value: the one variant of `A` that converts to `value`, or
 /// `None` when the library has a value no flag names (an enum that grew). How a flag's default
 /// is read from the library's `Default` instead of being restated.

@@ -120,16 +120,16 @@ pub struct HeadbandArgs {
 #[derive(Debug, Clone, Args)]
 pub struct SolverArgs {
     /// Huber threshold of the corner reprojection error, pixels.
-    #[arg(long, default_value_t = 1.0, value_name = "PX")]
+    #[arg(long, default_value_t = CalibParams::default().huber_px, value_name = "PX")]
     pub huber: f64,
     /// Reject detections whose RMS corner error exceeds this many pixels and
     /// 6 × the median.
-    #[arg(long, default_value_t = 2.0, value_name = "PX")]
+    #[arg(long, default_value_t = CalibParams::default().reject_min_px, value_name = "PX")]
     pub reject_min: f64,
     /// Floor of the corner noise (per coordinate, pixels) that scales the uncertainties
     /// (sigma_m): the residuals understate a detector's correlated corner errors
     /// (docs/calibration.md).
-    #[arg(long, default_value_t = 0.2, value_name = "PX")]
+    #[arg(long, default_value_t = CalibParams::default().sigma_floor_px, value_name = "PX")]
     pub sigma_floor: f64,
 }
 

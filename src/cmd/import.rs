@@ -19,7 +19,7 @@ use gazemap_formats::import::{
 };
 use gazemap_formats::{FormatError, check_output, read_labels, write_frames};
 
-use crate::cmd::args::PhaseArg;
+use crate::cmd::args::{PhaseArg, flag_of};
 use crate::exit::{BAD_INPUT, UsageError};
 
 /// `gazemap import …`.
@@ -50,13 +50,13 @@ pub struct CommonArgs {
     #[arg(long, value_name = "CSV")]
     pub out: PathBuf,
     /// Driver id written into the CSV (without --labels).
-    #[arg(long, default_value = "d01")]
+    #[arg(long, default_value_t = ImportOptions::default().driver)]
     pub driver: String,
     /// Study phase written into the CSV (without --labels).
-    #[arg(long, value_enum, default_value_t = PhaseArg::Parked)]
+    #[arg(long, value_enum, default_value_t = flag_of(ImportOptions::default().phase).expect("a flag"))]
     pub phase: PhaseArg,
     /// Frames per second for time_s when the file has no time column.
-    #[arg(long, value_name = "FPS", default_value_t = 30.0)]
+    #[arg(long, value_name = "FPS", default_value_t = ImportOptions::default().fps)]
     pub fps: f64,
     /// A labels CSV of the same video (video_frame, driver, phase, frame, time_s, target;
     /// docs/formats.md): one frame per label, joined on the video frame, with its driver,
@@ -64,7 +64,7 @@ pub struct CommonArgs {
     #[arg(long, value_name = "LABELS_CSV")]
     pub labels: Option<PathBuf>,
     /// Report at most this many rejected records (the count of the rest is still given).
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    #[arg(long, default_value_t = crate::cmd::args::DEFAULT_MAX_ERRORS, value_name = "N")]
     pub max_errors: usize,
 }
 
@@ -85,10 +85,10 @@ pub struct OpenFaceArgs {
     pub common: CommonArgs,
     /// Frames whose confidence is below this are missing (OpenFace documents no threshold;
     /// 0.8 is a common choice in its users' analyses).
-    #[arg(long, default_value_t = 0.8, value_name = "C")]
+    #[arg(long, default_value_t = OpenFaceOptions::default().min_confidence, value_name = "C")]
     pub min_confidence: f64,
     /// The face to import from a multi-face file (face_id column).
-    #[arg(long, default_value_t = 0, value_name = "ID")]
+    #[arg(long, default_value_t = OpenFaceOptions::default().face_id, value_name = "ID")]
     pub face_id: u64,
 }
 

@@ -103,7 +103,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "D")]
     pub distance_m: Option<f64>,
     /// --surface road: height of the scene camera above the road, metres.
-    #[arg(long, value_name = "H", default_value_t = 1.35)]
+    #[arg(long, value_name = "H", default_value_t = gazemap_maps::DEFAULT_ROAD_CAMERA_HEIGHT_M)]
     pub road_height_m: f64,
     /// Frames to render, by the `frame` column: A..B (B excluded), A.., ..B or A.
     #[arg(long, value_name = "RANGE")]
@@ -115,7 +115,7 @@ pub struct RenderArgs {
     #[arg(long, value_enum, default_value = "ellipse")]
     pub region: ContourRegionArg,
     /// Frame rate written in the YUV4MPEG2 header.
-    #[arg(long, value_name = "N", default_value_t = 30)]
+    #[arg(long, value_name = "N", default_value_t = gazemap_maps::DEFAULT_Y4M_FPS)]
     pub fps: u32,
     /// The forward road direction for the shares, θ,φ in degrees in the driver-camera frame
     /// (default: the example car's, the optical axis of examples/road_camera.json).

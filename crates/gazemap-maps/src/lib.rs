@@ -32,5 +32,6 @@ pub use contour::Contour;
 pub use density::DirectionDensity;
 pub use error::MapError;
 pub use map::{FrameMap, MapOptions, MapScene, MapSceneRef, accumulate};
+pub use render::DEFAULT_Y4M_FPS;
 pub use scene::{RayTable, SceneCamera};
-pub use surface::{PlaneKind, Surface};
+pub use surface::{DEFAULT_ROAD_CAMERA_HEIGHT_M, PlaneKind, Surface};

@@ -455,6 +455,10 @@ pub fn cabin_view(
     Ok(canvas)
 }
 
+/// The frame rate of a rendered YUV4MPEG2 stream unless one is given (the study's cameras'),
+/// frames per second.
+pub const DEFAULT_Y4M_FPS: u32 = 30;
+
 /// The YUV4MPEG2 stream header (4:4:4, BT.601 limited range, progressive, square pixels).
 pub fn y4m_header(width: u32, height: u32, fps: u32) -> String {
     format!("YUV4MPEG2 W{width} H{height} F{fps}:1 Ip A1:1 C444 XCOLORRANGE=LIMITED\n")

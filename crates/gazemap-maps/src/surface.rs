@@ -26,6 +26,10 @@ use gazemap_formats::{MarkerGroup, MarkerSet};
 use gazemap_geometry::{Plane, Ray, Sphere};
 use nalgebra::{Matrix3, Point2, Point3, Unit, Vector3};
 
+/// Height of the example car's road camera (`examples/road_camera.json`) above the road,
+/// metres: the default of `gazemap render --surface road`.
+pub const DEFAULT_ROAD_CAMERA_HEIGHT_M: f64 = 1.35;
+
 use crate::MapError;
 use crate::scene::SceneCamera;
 
@@ -181,7 +185,7 @@ impl Surface {
     }
 
     /// The road plane `height_m` below the scene camera along its `+y` axis (gravity, for a
-    /// camera mounted level), unbounded.
+    /// camera mounted level), unbounded. [`DEFAULT_ROAD_CAMERA_HEIGHT_M`] is the example car's.
     pub fn road(scene: &SceneCamera, height_m: f64) -> Result<Self, MapError> {
         if !(height_m.is_finite() && height_m > 0.0) {
             return Err(MapError::InvalidParameter {

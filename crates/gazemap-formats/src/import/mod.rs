@@ -77,6 +77,19 @@ pub struct ImportOptions {
     pub labels: Option<Vec<Label>>,
 }
 
+impl Default for ImportOptions {
+    /// Driver `d01`, parked, 30 frames/s (the study's cameras), no labels: `gazemap import`'s
+    /// defaults.
+    fn default() -> Self {
+        Self {
+            driver: "d01".to_owned(),
+            phase: Phase::Parked,
+            fps: 30.0,
+            labels: None,
+        }
+    }
+}
+
 /// Counts of an import.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ImportSummary {
