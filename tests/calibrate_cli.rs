@@ -109,11 +109,16 @@ fn the_example_is_solved_within_the_bars_and_reported() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("markers.json");
     let report = dir.path().join("report");
+    // A tag map that declares one marker's Table I group: it reaches the markers file.
+    let mut map = TagMap::read(&example("tag_map.json")).unwrap();
+    map.markers[0].table_group = Some(gazemap_formats::TableGroup::OutsideWindshield);
+    let tag_map = dir.path().join("tag_map.json");
+    map.write(&tag_map).unwrap();
     let o = run_markers(
         &example("photos"),
         &example("portable_camera.json"),
         &example("reference.jpg"),
-        &example("tag_map.json"),
+        &tag_map,
         &out,
         Some(&report),
     );
@@ -122,6 +127,14 @@ fn the_example_is_solved_within_the_bars_and_reported() {
     assert!(stdout.contains("calibrated 27 tags"), "{stdout}");
     assert!(stdout.contains("worst σ: marker"), "{stdout}");
     let solved = MarkerSet::read(&out).unwrap();
+    for m in &map.markers {
+        assert_eq!(
+            solved.get(m.id).unwrap().table_group,
+            m.table_group,
+            "marker {}",
+            m.id
+        );
+    }
     let truth = MarkerSet::read(&example("truth_markers.json")).unwrap();
     let mut errors: Vec<f64> = truth
         .iter()
@@ -205,6 +218,7 @@ fn bad_inputs_exit_2_naming_what_to_fix_and_write_nothing() {
         tag_id: 150,
         name: "glovebox".into(),
         group: gazemap_formats::MarkerGroup::Other,
+        table_group: None,
     });
     let unseen = dir.path().join("unseen.json");
     extra.write(&unseen).unwrap();

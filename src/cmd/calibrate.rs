@@ -350,7 +350,7 @@ pub fn markers(args: &MarkersArgs) -> anyhow::Result<ExitCode> {
             group: m.group,
             position_m: tag.world_from_tag.translation().into(),
             sigma_m: Some(tag.sigma_m),
-            table_group: None,
+            table_group: m.table_group,
         }
     }))
     .map_err(|id| anyhow::anyhow!("duplicate marker id {id} in the tag map"))?;

@@ -177,6 +177,7 @@ fn example(dir: &Path) {
                 tag_id: gazemap_calib::scene::MARKER_TAG_BASE + m.id,
                 name: m.name.clone(),
                 group: m.group,
+                table_group: m.table_group,
             })
             .collect(),
         tag_sizes_m: scene.cabin.helper_tags.iter().map(|&t| (t, 0.08)).collect(),

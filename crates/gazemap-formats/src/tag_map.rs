@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::headband::FAMILIES;
 use crate::json::{JsonDoc, RawArray, read_text};
-use crate::markers::MarkerGroup;
+use crate::markers::{MarkerGroup, TableGroup};
 use crate::{FormatError, atomic};
 
 /// The schema tag of a tag map.
@@ -28,6 +28,9 @@ pub struct TagMapMarker {
     pub name: String,
     /// Where in the car it is.
     pub group: MarkerGroup,
+    /// Its group in Table I, if the tag map declares one (copied to the markers file's
+    /// `table_group`).
+    pub table_group: Option<TableGroup>,
 }
 
 /// A tag map.
@@ -62,6 +65,8 @@ struct MarkerJson {
     tag_id: u32,
     name: String,
     group: MarkerGroup,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    table_group: Option<TableGroup>,
 }
 
 #[derive(Serialize)]
@@ -172,6 +177,7 @@ impl TagMap {
                 tag_id: m.tag_id,
                 name: m.name,
                 group: m.group,
+                table_group: m.table_group,
             });
         }
         let mut tag_sizes_m = BTreeMap::new();
@@ -226,6 +232,7 @@ impl TagMap {
                     tag_id: m.tag_id,
                     name: m.name.clone(),
                     group: m.group,
+                    table_group: m.table_group,
                 })
                 .collect(),
             tag_sizes_m: self
@@ -252,7 +259,8 @@ mod tests {
     const GOOD: &str = r#"{ "schema": "gazemap.tag_map/1", "tag_family": "tag36h11", "tag_size_m": 0.05,
   "markers": [
     { "id": 1, "tag_id": 101, "name": "windshield, top row, 1st from left", "group": "windshield" },
-    { "id": 2, "tag_id": 102, "name": "windshield, top row, 2nd from left", "group": "windshield" }
+    { "id": 2, "tag_id": 102, "name": "windshield, top row, 2nd from left", "group": "windshield",
+      "table_group": "right_windshield" }
   ],
   "tag_sizes_m": { "200": 0.08 } }"#;
 
@@ -263,6 +271,11 @@ mod tests {
         assert_eq!(map.size_of(200), 0.08);
         assert_eq!(map.size_of(101), 0.05);
         assert_eq!(map.marker_of_tag(102).unwrap().id, 2);
+        assert_eq!(map.markers[0].table_group, None);
+        assert_eq!(
+            map.markers[1].table_group,
+            Some(TableGroup::RightWindshield)
+        );
         let again = TagMap::parse(Path::new("m.json"), &map.to_json()).unwrap();
         assert_eq!(again, map);
     }
@@ -289,6 +302,7 @@ mod tests {
             (GOOD.replace("\"200\": 0.08", "\"200\": -1"), "positive"),
             (GOOD.replace("\"200\"", "\"big\""), "not a tag id"),
             (GOOD.replace("tag_map/1", "tag_map/2"), "schema is"),
+            (GOOD.replace("right_windshield", "roof"), "unknown variant"),
         ];
         for (text, expected) in cases {
             let err = TagMap::parse(Path::new("m.json"), &text).unwrap_err();
