@@ -192,6 +192,28 @@ impl LineContext<'_> {
     }
 
     fn parse(&self, text: &str) -> TrackerRow {
+        // The common line (a frame, a time, 4 rows of 4 finite numbers) parsed into types,
+        // without building a `serde_json::Value` of 20 numbers: most of a line's cost. Any
+        // other line (no face, a flat list, an error) takes the general path below, which
+        // words every message.
+        if let Ok(line) = serde_json::from_str::<FastLine>(text)
+            && line.timestamp_ms.is_none_or(f64::is_finite)
+            && line.matrix.iter().flatten().all(|x| x.is_finite())
+        {
+            let m = Matrix4::from_fn(|i, j| line.matrix[i][j]);
+            if let Ok((r, t)) = check_matrix(&m, false) {
+                return TrackerRow::Frame(TrackerFrame {
+                    frame: line.frame,
+                    time_s: line.timestamp_ms.map(|t| t / 1000.0),
+                    pose: Ok(MEDIAPIPE_CONVENTION.camera_from_head_of_matrix(t, &r)),
+                });
+            }
+        }
+        self.parse_value(text)
+    }
+
+    /// The general path: the line as a `serde_json::Value`, every problem worded.
+    fn parse_value(&self, text: &str) -> TrackerRow {
         let value: serde_json::Value = match serde_json::from_str(text) {
             Ok(v) => v,
             Err(e) => {
@@ -256,6 +278,15 @@ impl LineContext<'_> {
             pose,
         })
     }
+}
+
+/// The common JSON Lines record, typed (other keys are ignored, as in the general path).
+#[derive(serde::Deserialize)]
+struct FastLine {
+    frame: u64,
+    #[serde(default)]
+    timestamp_ms: Option<f64>,
+    matrix: [[f64; 4]; 4],
 }
 
 /// A 4×4 matrix from JSON: 4 rows of 4 numbers, or 16 numbers in `layout`. The flag says the
@@ -511,6 +542,43 @@ mod tests {
         let moved = pose_of(rows.next().unwrap());
         assert!((moved.position_m - Vector3::new(0.05, -0.03, 0.6)).norm() < 1e-12);
         assert!(moved.angles.to_degrees().iter().all(|a| a.abs() < 1e-9));
+    }
+
+    /// The typed fast path gives exactly what the general `Value` path gives, on the lines it
+    /// takes (other keys, a null time, integers and exponents among the numbers), and leaves
+    /// every other line to it.
+    #[test]
+    fn the_fast_path_agrees_with_the_general_one() {
+        let ctx = LineContext {
+            path: Path::new("m.jsonl"),
+            line: 3,
+            layout: FlatLayout::ColumnMajor,
+        };
+        let taken = [
+            r#"{"frame": 7, "timestamp_ms": 233.3, "matrix": [[0.98, 0.0, 0.2, 1.5], [0, 1, 0, -2.0], [-0.2, 0.0, 0.98, -6e1], [0, 0, 0, 1]]}"#,
+            r#"{"extra": {"a": [1, 2]}, "frame": 0, "timestamp_ms": null, "matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -50.5], [0, 0, 0, 1.0]]}"#,
+            r#"{"frame": 12, "matrix": [[0.0, -1.0, 0.0, 3.25E0], [1.0, 0.0, 0.0, 0], [0, 0, 1, -40], [0, 0, 0, 1]]}"#,
+        ];
+        for text in taken {
+            assert!(serde_json::from_str::<FastLine>(text).is_ok(), "{text}");
+            let (fast, general) = (ctx.parse(text), ctx.parse_value(text));
+            match (&fast, &general) {
+                (TrackerRow::Frame(a), TrackerRow::Frame(b)) => assert_eq!(a, b, "{text}"),
+                _ => panic!("{text}: {fast:?} vs {general:?}"),
+            }
+        }
+        let general_only = [
+            r#"{"frame": 1, "matrix": null}"#,
+            r#"{"frame": 1, "matrix": []}"#,
+            r#"{"frame": 1, "matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0.5, 1]]}"#,
+            r#"{"frame": -1, "matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}"#,
+            r#"{"frame": 1, "frame": 2, "matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}"#,
+            r#"[1, 2]"#,
+        ];
+        for text in general_only {
+            let (a, b) = (ctx.parse(text), ctx.parse_value(text));
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{text}");
+        }
     }
 
     #[test]

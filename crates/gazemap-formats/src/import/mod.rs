@@ -215,26 +215,31 @@ pub fn to_frame_records(
             out.records = records;
         }
         None => {
+            use rayon::prelude::*;
             let mut frames = frames;
             if position.is_some() {
                 frames.sort_by_key(|f| f.0);
             }
-            out.records.reserve(frames.len());
-            for (frame, time, pose) in &frames {
+            for (_, _, pose) in &frames {
                 count(&mut out.summary, pose);
-                let m = measured_of(pose);
-                out.records.push(FrameRecord {
+            }
+            // The rotation to Euler angles (atan2s) and the records, in parallel: this loop
+            // was a fifth of the import's sequential time.
+            out.records = frames
+                .par_iter()
+                .with_min_len(4096)
+                .map(|(frame, time, pose)| FrameRecord {
                     driver: options.driver.clone(),
                     phase: options.phase,
                     frame: *frame,
                     time_s: time.unwrap_or(*frame as f64 / options.fps),
                     target: None,
-                    pose: m.pose,
+                    pose: measured_of(pose).pose,
                     tags_used: 0,
                     residual: None,
                     calibration: false,
-                });
-            }
+                })
+                .collect();
         }
     }
     out.summary.written = out.records.len();
