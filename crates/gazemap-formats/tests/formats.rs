@@ -60,20 +60,7 @@ fn a_nan_in_row_7_names_file_line_column_and_value() {
     assert_eq!(results.len(), 10, "the stream goes on past the bad record");
     let errors: Vec<_> = results.iter().filter_map(|r| r.as_ref().err()).collect();
     assert_eq!(errors.len(), 1);
-    match errors[0] {
-        FormatError::BadField {
-            line,
-            column,
-            value,
-            ..
-        } => {
-            assert_eq!(
-                (*line, column.as_str(), value.as_str()),
-                (7, "yaw_deg", "NaN")
-            );
-        }
-        other => panic!("unexpected error {other:?}"),
-    }
+    assert_bad_field(errors[0], 7, "yaw_deg", "NaN");
     assert_eq!(
         errors[0].to_string(),
         "t.csv:7: column \"yaw_deg\": not a finite number (value \"NaN\")"
@@ -139,20 +126,7 @@ fn the_optional_calibration_column_marks_the_segment() {
         flags,
         [Some(true), Some(false), Some(false), Some(true), None]
     );
-    match results[4].as_ref().unwrap_err() {
-        FormatError::BadField {
-            line,
-            column,
-            value,
-            ..
-        } => {
-            assert_eq!(
-                (*line, column.as_str(), value.as_str()),
-                (6, "calibration", "yes")
-            );
-        }
-        other => panic!("unexpected error {other:?}"),
-    }
+    assert_bad_field(results[4].as_ref().unwrap_err(), 6, "calibration", "yes");
     let plain = format!("{}\n{GOOD_ROW}\n", header());
     let r = read_frames_text(&plain);
     assert!(!r.calibration, "no column: outside the segment");
@@ -171,6 +145,22 @@ fn the_optional_calibration_column_marks_the_segment() {
         FramesReader::from_reader(Path::new("t.csv"), doubled.as_bytes()).err(),
         Some(FormatError::DuplicateColumn { .. })
     ));
+}
+
+/// `error` is a bad field at this line, column and value.
+fn assert_bad_field(error: &FormatError, want_line: u64, want_column: &str, want_value: &str) {
+    match error {
+        FormatError::BadField {
+            line,
+            column,
+            value,
+            ..
+        } => assert_eq!(
+            (*line, column.as_str(), value.as_str()),
+            (want_line, want_column, want_value)
+        ),
+        other => panic!("unexpected error {other:?}"),
+    }
 }
 
 fn read_frames_text(text: &str) -> FrameRecord {
