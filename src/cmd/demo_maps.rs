@@ -70,10 +70,10 @@ pub fn demo_maps(
     for r in &own {
         predictor.push(r.clone())?;
     }
-    let mut predicted: BTreeMap<(Phase, u64), GazeDistribution> = BTreeMap::new();
+    let mut predicted: BTreeMap<(Phase, u64), (GazeDistribution, [f64; 6])> = BTreeMap::new();
     for f in predictor.finish()? {
         if let Outcome::Predicted(p) = f.outcome {
-            predicted.insert((f.phase, f.frame), p.distribution);
+            predicted.insert((f.phase, f.frame), (p.distribution, p.input));
         }
     }
     let stats = method_stats(
@@ -85,8 +85,17 @@ pub fn demo_maps(
     let mapping = model.params().normalization.markers;
     let density_of = |r: &FrameRecord| -> Option<DirectionDensity> {
         let s = stats.get(&(r.driver.clone(), r.phase))?.as_ref().ok()?;
-        let d = predicted.get(&(r.phase, r.frame))?;
-        Some(DirectionDensity::new(*d, TargetFrame::new(mapping, s)))
+        let (d, input) = predicted.get(&(r.phase, r.frame))?;
+        let frame = TargetFrame::new(mapping, s);
+        // A calibrated model (`--preset calibrated`): the zone's calibrated distribution.
+        Some(
+            match model.phase(r.phase).and_then(|m| m.calibration.as_ref()) {
+                Some(c) => {
+                    DirectionDensity::calibrated(&c.apply(s, input, *d), c.options.conformal, frame)
+                }
+                None => DirectionDensity::new(*d, frame),
+            },
+        )
     };
     let cabin = CameraFile::parse(Path::new("examples/cabin_camera.json"), CABIN_CAMERA_JSON)?;
     let camera = SceneCamera::new(cabin.name, cabin.camera, cabin.driver_camera_from_camera);

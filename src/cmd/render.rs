@@ -21,9 +21,11 @@ use gazemap_maps::surface::DEFAULT_WINDSHIELD_MARGIN_M;
 use gazemap_maps::{
     DirectionDensity, MapError, MapOptions, MapScene, SceneCamera, Surface, accumulate,
 };
+use gazemap_study::conformal::CalibratedGaze;
 use gazemap_study::model::TargetFrame;
 use gazemap_study::pose_norm::method_stats;
-use gazemap_study::predictions::parse_prediction_line;
+use gazemap_study::predictions::{CalibratedRegion, parse_prediction_line};
+use gazemap_study::region::chi2_2dof_radius;
 use gazemap_study::stream::space_name;
 use gazemap_study::{GazeDistribution, GazeModel, RegionKind, StudyError};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -183,6 +185,38 @@ struct Job {
     why_none: Option<String>,
 }
 
+/// What a prediction knows of a calibrated model's distribution (preset `calibrated`).
+enum Calibrated<'m> {
+    /// Independent angles: the model's own Gaussian.
+    No,
+    /// From the model: the zone's calibration (density `N(μ, cΣ)`, conformal regions).
+    Model(CalibratedGaze<'m>, bool),
+    /// From a predictions file: its covariance and threshold at one level. The map draws the
+    /// Gaussian whose region at that level is the file's (`Σ` scaled by `q / χ²₂(p)`).
+    File(CalibratedRegion),
+}
+
+impl Calibrated<'_> {
+    fn density(&self, d: GazeDistribution, frame: TargetFrame) -> DirectionDensity {
+        match self {
+            Calibrated::No => DirectionDensity::new(d, frame),
+            Calibrated::Model(gaze, conformal) => {
+                DirectionDensity::calibrated(gaze, *conformal, frame)
+            }
+            Calibrated::File(c) => {
+                let scale = chi2_2dof_radius(c.level).map_or(1.0, |r| c.threshold / (r * r));
+                DirectionDensity::with_covariance(
+                    d.theta,
+                    d.phi,
+                    c.covariance.map(|v| v * scale),
+                    frame,
+                )
+                .unwrap_or_else(|| DirectionDensity::new(d, frame))
+            }
+        }
+    }
+}
+
 fn read_photo(path: &Path, camera: &SceneCamera) -> anyhow::Result<Rgb> {
     let img = image::open(path)
         .map_err(|e| UsageError(format!("cannot read --image {}: {e}", path.display())))?
@@ -287,7 +321,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
     }
 
     // Predictions: from the file, or from the model with whole-input normalization.
-    let mut predicted: BTreeMap<(String, Phase, u64), (GazeDistribution, RegionKind)> =
+    let mut predicted: BTreeMap<(String, Phase, u64), (GazeDistribution, RegionKind, Calibrated)> =
         BTreeMap::new();
     let default_region = match args.region {
         ContourRegionArg::Ellipse => RegionKind::Ellipse,
@@ -313,7 +347,8 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                             ))
                             .into());
                         }
-                        predicted.insert((r.driver, r.phase, r.frame), (d, kind));
+                        let calibrated = r.calibrated.map_or(Calibrated::No, Calibrated::File);
+                        predicted.insert((r.driver, r.phase, r.frame), (d, kind, calibrated));
                     }
                 }
                 // A file of another version: every line would be skipped; say why once.
@@ -372,9 +407,22 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                     "the model has no GPs for phase {phase} (frames of that phase were selected)"
                 ))
             })?;
-            for (k, d) in idx.iter().zip(phase_model.predict(inputs)?) {
+            for ((k, input), d) in idx.iter().zip(inputs).zip(phase_model.predict(inputs)?) {
                 let r = &all[*k];
-                predicted.insert((r.driver.clone(), r.phase, r.frame), (d, default_region));
+                // A calibrated model: the zone's calibrated distribution (docs/model.md).
+                let calibrated = match (
+                    &phase_model.calibration,
+                    stats.get(&(r.driver.clone(), r.phase)),
+                ) {
+                    (Some(c), Some(Ok(s))) => {
+                        Calibrated::Model(c.apply(s, input, d), c.options.conformal)
+                    }
+                    _ => Calibrated::No,
+                };
+                predicted.insert(
+                    (r.driver.clone(), r.phase, r.frame),
+                    (d, default_region, calibrated),
+                );
             }
         }
     }
@@ -397,8 +445,8 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                     default_region,
                     Some("no normalization statistics".to_owned()),
                 ),
-                (Some(_), Some((d, kind)), Some(f)) => {
-                    (Some(DirectionDensity::new(*d, f)), *kind, None)
+                (Some(_), Some((d, kind, calibrated)), Some(f)) => {
+                    (Some(calibrated.density(*d, f)), *kind, None)
                 }
             };
             Job {

@@ -247,10 +247,7 @@ impl MapSceneRef<'_> {
             x1: w,
             y1: h,
         };
-        let Ok(region) = density
-            .distribution()
-            .region(gazemap_study::RegionKind::Ellipse, 1.0 - options.tail_mass)
-        else {
+        let Ok(region) = density.density_ellipse(1.0 - options.tail_mass) else {
             return full;
         };
         let unbounded = self.surface.unbounded();
@@ -468,8 +465,8 @@ impl MapSceneRef<'_> {
                             .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, u), v| {
                                 (l.min(*v), u.max(*v))
                             });
-                        // Across the θ cut the offsets jump by 2π/σθ.
-                        let jump = std::f64::consts::PI / density.distribution().sd_theta;
+                        // Across the θ cut the offsets jump by 2π/σθ (whitened).
+                        let jump = density.half_theta_jump();
                         ((hi - lo) as f64) < jump
                     }
                     _ => false,

@@ -212,6 +212,141 @@ fn the_density_integrates_to_one_over_the_sphere_in_every_model_space() {
     }
 }
 
+/// Correlated angles (a calibrated prediction's rotated ellipse): the density still
+/// integrates to 1 in every model space; the 95% region's boundary points are at score
+/// `ΔᵀΣ⁻¹Δ = χ²₂(0.95)`; and correlated samples (Cholesky of Σ) fall inside the region 95% of
+/// the time, 10⁵ samples (standard error 7e-4).
+#[test]
+fn a_correlated_density_integrates_to_one_and_its_region_holds_its_mass() {
+    let cov = [0.15f64 * 0.15, 0.8 * 0.15 * 0.1, 0.1 * 0.1];
+    for frame in [TargetFrame::Camera, eq1_frame()] {
+        let density = DirectionDensity::with_covariance(0.3, 0.2, cov, frame).unwrap();
+        let mean = gazemap_geometry::GazeAngles::from_direction(&density.mean_direction()).unwrap();
+        let n = 1200;
+        let (half_t, half_p) = (1.2, 0.9);
+        let mut total = 0.0;
+        for a in 0..n {
+            let phi = (mean.phi - half_p + 2.0 * half_p * (a as f64 + 0.5) / n as f64)
+                .clamp(-PI / 2.0, PI / 2.0);
+            for b in 0..n {
+                let theta = mean.theta - half_t + 2.0 * half_t * (b as f64 + 0.5) / n as f64;
+                let d = gazemap_geometry::GazeAngles::new(theta, phi)
+                    .to_direction()
+                    .into_inner();
+                total += density.per_steradian(&d).0 * phi.cos();
+            }
+        }
+        total *= (2.0 * half_t / n as f64) * (2.0 * half_p / n as f64);
+        assert!((total - 1.0).abs() < 2e-3, "{frame:?}: ∫ f dΩ = {total}");
+    }
+    let density = DirectionDensity::with_covariance(0.3, 0.2, cov, TargetFrame::Camera).unwrap();
+    let region = density.region(RegionKind::Ellipse, 0.95).unwrap();
+    assert!(region.shear != 0.0, "a rotated ellipse");
+    let det = cov[0] * cov[2] - cov[1] * cov[1];
+    let score = |t: f64, p: f64| {
+        let (a, b) = (t - 0.3, p - 0.2);
+        (cov[2] * a * a - 2.0 * cov[1] * a * b + cov[0] * b * b) / det
+    };
+    let q = -2.0 * 0.05f64.ln(); // χ²₂(0.95)
+    for (t, p) in DirectionDensity::boundary_angles(&region, 64) {
+        assert!(
+            (score(t, p) - q).abs() < 1e-9 * q,
+            "boundary score {}",
+            score(t, p)
+        );
+        let d = gazemap_geometry::GazeAngles::new(t, p)
+            .to_direction()
+            .into_inner();
+        assert!(
+            (density.mahalanobis2(&d) - q).abs() < 1e-6,
+            "whitened offsets"
+        );
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let z = Normal::new(0.0, 1.0).unwrap();
+    let (l11, l21) = (cov[0].sqrt(), cov[1] / cov[0].sqrt());
+    let l22 = (cov[2] - l21 * l21).sqrt();
+    let samples = 100_000;
+    let inside = (0..samples)
+        .filter(|_| {
+            let (a, b) = (z.sample(&mut rng), z.sample(&mut rng));
+            region.contains(0.3 + l11 * a, 0.2 + l21 * a + l22 * b)
+        })
+        .count();
+    let share = inside as f64 / samples as f64;
+    assert!(
+        (share - 0.95).abs() < 3e-3,
+        "mass inside the rotated 95% ellipse: {share}"
+    );
+    assert!(
+        DirectionDensity::with_covariance(0.0, 0.0, [1.0, 1.0, 1.0], TargetFrame::Camera).is_none()
+    );
+}
+
+/// A calibrated prediction's density: its regions are the calibration's own (conformal
+/// thresholds of the zone, rotated by its shape) at every level, and its density is the
+/// calibration's `N(μ, cΣ)`: the same negative log density as the calibration scores (in model
+/// space, where `TargetFrame::Camera` makes C's density the model's).
+#[test]
+fn a_calibrated_density_has_the_calibrations_regions_and_density() {
+    use gazemap_study::conformal::{
+        Calibration, CalibrationOptions, QUANTILE_STEPS, Zone, ZoneCalibration, ZoneRule,
+    };
+    // Scores heavier-tailed than χ²₂: q(p) = −3 ln(1 − p) (2 would be the Gaussian's).
+    let quantiles: Vec<f64> = (1..QUANTILE_STEPS)
+        .map(|i| -3.0 * (1.0 - i as f64 / QUANTILE_STEPS as f64).ln())
+        .chain([40.0])
+        .collect();
+    let pooled = ZoneCalibration {
+        zone: Zone::All,
+        drivers: 15,
+        frames: 20_000,
+        shape: [1.0, 0.5, 1.0],
+        quantiles,
+        density_scale: 1.5,
+    };
+    let calibration = Calibration {
+        options: CalibrationOptions {
+            zones: ZoneRule::Pooled,
+            ..CalibrationOptions::default()
+        },
+        mapping: gazemap_study::MarkerMapping::None,
+        drivers: vec![],
+        markers: vec![],
+        zones: vec![],
+        pooled,
+    };
+    let stats = gazemap_study::PoseStats {
+        mean: [0.0; 6],
+        sd: [1.0; 6],
+        frames: 100,
+    };
+    let dist = GazeDistribution {
+        theta: 0.2,
+        phi: -0.1,
+        sd_theta: 0.08,
+        sd_phi: 0.05,
+    };
+    let gaze = calibration.apply(&stats, &[0.0; 6], dist);
+    let density = DirectionDensity::calibrated(&gaze, true, TargetFrame::Camera);
+    for level in [0.5, 0.75, 0.95] {
+        assert_eq!(
+            density.region(RegionKind::Ellipse, level).unwrap(),
+            gaze.region(level).unwrap(),
+            "level {level}"
+        );
+    }
+    for (t, p) in [(0.2, -0.1), (0.25, -0.05), (0.1, -0.2)] {
+        let d = gazemap_geometry::GazeAngles::new(t, p)
+            .to_direction()
+            .into_inner();
+        // Per steradian of C = per (θ, φ) area element / cos φ.
+        let got = -(density.per_steradian(&d).0 * f64::cos(p)).ln();
+        let want = gaze.neg_log_density(t, p);
+        assert!((got - want).abs() < 1e-9, "({t}, {p}): {got} vs {want}");
+    }
+}
+
 #[test]
 fn the_95_contour_contains_the_50_contour() {
     let scene = MapScene::new(cabin(1280, 720, 400.0), Surface::sphere(1.0).unwrap());

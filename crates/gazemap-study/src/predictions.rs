@@ -167,6 +167,19 @@ pub struct PredictionRecord {
     /// The prediction (model space, radians), its region kind and the space's name; `None` for
     /// a frame without a head pose or without normalization statistics.
     pub prediction: Option<(GazeDistribution, RegionKind, String)>,
+    /// A calibrated model's region (`region.calibrated`): `ΔᵀΣ⁻¹Δ ≤ threshold` at `level`.
+    pub calibrated: Option<CalibratedRegion>,
+}
+
+/// The calibrated region of a prediction record (preset `calibrated`, ellipse regions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibratedRegion {
+    /// `Σ = [Σθθ, Σθφ, Σφφ]`, radians² (model space).
+    pub covariance: [f64; 3],
+    /// The score threshold `q` of the level.
+    pub threshold: f64,
+    /// The level p.
+    pub level: f64,
 }
 
 /// Parses line `line` (1-based, for messages) of a predictions file: a record, or
@@ -230,11 +243,49 @@ pub fn parse_prediction_line(text: &str, line: usize) -> Result<PredictionRecord
     } else {
         None
     };
+    let calibrated = match v.pointer("/region/calibrated") {
+        None | Some(Value::Null) => None,
+        Some(c) => {
+            let bad = || {
+                err("`region.calibrated` needs `covariance_deg2` [3 numbers], a positive `threshold` and `region.level`".to_owned())
+            };
+            let cov: Vec<f64> = c
+                .get("covariance_deg2")
+                .and_then(Value::as_array)
+                .filter(|a| a.len() == 3)
+                .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
+                .ok_or_else(bad)?;
+            let threshold = c
+                .get("threshold")
+                .and_then(Value::as_f64)
+                .filter(|q| *q > 0.0 && q.is_finite())
+                .ok_or_else(bad)?;
+            let level = v
+                .pointer("/region/level")
+                .and_then(Value::as_f64)
+                .filter(|p| *p > 0.0 && *p < 1.0)
+                .ok_or_else(bad)?;
+            let r2 = 1f64.to_radians().powi(2);
+            let covariance = [cov[0] * r2, cov[1] * r2, cov[2] * r2];
+            let [a, b, d] = covariance;
+            if !(covariance.iter().all(|x| x.is_finite()) && a > 0.0 && d > 0.0 && a * d > b * b) {
+                return Err(err(
+                    "`region.calibrated.covariance_deg2` is not positive definite".to_owned(),
+                ));
+            }
+            Some(CalibratedRegion {
+                covariance,
+                threshold,
+                level,
+            })
+        }
+    };
     Ok(PredictionRecord {
         driver,
         phase,
         frame,
         prediction,
+        calibrated,
     })
 }
 
@@ -267,6 +318,27 @@ mod tests {
             "{bad}"
         );
         assert!(parse_prediction_line("{", 1).is_err());
+        assert!(r.calibrated.is_none());
+        // A calibrated model's region: the covariance back in radians², the threshold, the
+        // level; a covariance that is not positive definite is an error on its line.
+        let calibrated = line.replace(
+            r#""region":{"kind":"per_axis","level":0.95,"semi_axes_deg":[3.9,5.8]}"#,
+            r#""region":{"kind":"ellipse","level":0.5,"semi_axes_deg":[3.9,5.8],"shear":0.3,"calibrated":{"zone":{"marker":7},"covariance_deg2":[4.0,1.2,9.0],"threshold":1.7}}"#,
+        );
+        let c = parse_prediction_line(&calibrated, 1)
+            .unwrap()
+            .calibrated
+            .unwrap();
+        let r2 = 1f64.to_radians().powi(2);
+        assert_eq!((c.threshold, c.level), (1.7, 0.5));
+        for (got, want) in c.covariance.iter().zip([4.0, 1.2, 9.0]) {
+            assert!((got - want * r2).abs() < 1e-18, "{got}");
+        }
+        let singular = calibrated.replace("[4.0,1.2,9.0]", "[4.0,6.0,9.0]");
+        assert!(matches!(
+            parse_prediction_line(&singular, 9),
+            Err(StudyError::PredictionLine { line: 9, .. })
+        ));
     }
 
     #[test]
