@@ -31,10 +31,10 @@ use nalgebra::{Point3, Vector3};
 
 use crate::AttentionError;
 
-mod polar;
+mod columns;
 mod quadrature;
 
-pub use polar::MassWorkspace;
+pub use columns::MassWorkspace;
 
 /// Default angular cut-off of a marker's cell, degrees: beyond it a direction is "elsewhere".
 /// An assumption: about the half-spacing of the windshield markers plus the model's typical
