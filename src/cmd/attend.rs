@@ -166,23 +166,6 @@ pub fn load_zones(zones: Option<&Path>, markers: Option<&Path>) -> anyhow::Resul
     })
 }
 
-/// The zone masses of a predicted frame (`None` without a prediction).
-pub fn masses_of(
-    zones: &ZoneSet,
-    f: &PredictedFrame,
-    work: &mut MassWorkspace,
-) -> Option<Vec<f64>> {
-    match &f.outcome {
-        Outcome::Predicted(p) => {
-            let mut m = vec![0.0; zones.len()];
-            let head = nalgebra::Point3::from(p.pose.position_m);
-            zones.masses(&p.distribution, &p.target_frame, &head, work, &mut m);
-            Some(m)
-        }
-        _ => None,
-    }
-}
-
 /// Groups predicted frames by driver and phase (input order within each) and computes their
 /// zone masses (parallel).
 pub fn recordings_of(
@@ -199,16 +182,7 @@ pub fn recordings_of(
     groups
         .into_iter()
         .map(|((driver, phase), frames)| {
-            let masses: Vec<Option<Vec<f64>>> = frames
-                .par_chunks(4096)
-                .flat_map_iter(|chunk| {
-                    let mut work = MassWorkspace::default();
-                    chunk
-                        .iter()
-                        .map(|f| masses_of(zones, f, &mut work))
-                        .collect::<Vec<_>>()
-                })
-                .collect();
+            let masses = zones.masses_of_frames(&frames);
             let input = RecordingInput {
                 driver,
                 phase,
@@ -379,7 +353,7 @@ impl<'z> Live<'z, '_> {
                 streams.insert(key.clone(), (s, Vec::new()));
             }
             let (s, ids) = streams.get_mut(&key).expect("inserted");
-            let m = masses_of(self.zones, &f, self.work);
+            let m = self.zones.masses_of_frame(&f, self.work);
             let r = s.push(f.frame, f.time_s, m.as_deref(), self.hmm)?;
             ids.push(f.frame);
             if self.to_stdout {

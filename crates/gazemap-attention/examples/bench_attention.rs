@@ -12,35 +12,16 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use gazemap_attention::drives::predict_whole;
 use gazemap_attention::{
     AttentionParams, MassWorkspace, Prediction, RecordingInput, RunningAttention, StreamAttention,
     ZoneHmm, ZoneSet, analyse,
 };
 use gazemap_formats::{FrameRecord, Phase};
 use gazemap_study::stream::{Outcome, PredictedFrame};
-use gazemap_study::{
-    Config, GazeModelParams, Normalization, PredictOptions, Preset, RegionKind, StreamPredictor,
-    simulate,
-};
+use gazemap_study::{Config, GazeModelParams, Preset, simulate};
 use nalgebra::Point3;
 use rayon::prelude::*;
-
-fn masses(zones: &ZoneSet, f: &PredictedFrame, work: &mut MassWorkspace) -> Option<Vec<f64>> {
-    match &f.outcome {
-        Outcome::Predicted(p) => {
-            let mut m = vec![0.0; zones.len()];
-            zones.masses(
-                &p.distribution,
-                &p.target_frame,
-                &Point3::from(p.pose.position_m),
-                work,
-                &mut m,
-            );
-            Some(m)
-        }
-        _ => None,
-    }
-}
 
 /// The process's CPU time (user + system, all threads), s; NaN where /proc is missing.
 fn cpu_s() -> f64 {
@@ -82,13 +63,6 @@ fn main() {
         .unwrap()
         .fit(train.iter().copied(), study.markers(), &mut |_, _, _| {})
         .unwrap();
-    let options = PredictOptions {
-        region: RegionKind::Ellipse,
-        level: 0.95,
-        normalization: Normalization::Whole,
-    }
-    .check()
-    .unwrap();
     // `bench_attention N`: only the first N drivers' frames are predicted and analysed (a
     // quicker run; the recorded numbers use all 16).
     let drivers: Option<usize> = std::env::args().nth(1).and_then(|s| s.parse().ok());
@@ -102,11 +76,7 @@ fn main() {
             .collect(),
         None => records,
     };
-    let mut p = StreamPredictor::new(&model, options);
-    for r in &records {
-        p.push(r.clone()).unwrap();
-    }
-    let predicted = p.finish().unwrap();
+    let predicted = predict_whole(&model, &records).unwrap();
     let n = predicted.len();
     println!(
         "{n} frames predicted, {} threads",
@@ -134,15 +104,7 @@ fn main() {
             driver,
             phase,
             times: frames.iter().map(|f| f.time_s).collect(),
-            masses: frames
-                .par_chunks(2048)
-                .flat_map_iter(|c| {
-                    let mut work = MassWorkspace::default();
-                    c.iter()
-                        .map(|f| masses(&zones, f, &mut work))
-                        .collect::<Vec<_>>()
-                })
-                .collect(),
+            masses: zones.masses_of_frames(&frames),
         })
         .collect();
     let masses_s = started.elapsed().as_secs_f64();
@@ -168,7 +130,7 @@ fn main() {
     let mut work = MassWorkspace::default();
     let ((), wall, cpu) = timed(|| {
         for f in &sample {
-            std::hint::black_box(masses(&zones, f, &mut work));
+            std::hint::black_box(zones.masses_of_frame(f, &mut work));
         }
     });
     println!(
@@ -206,7 +168,7 @@ fn main() {
         }
     }
     println!(
-        "reference grid: {:.1} µs per frame ({} frames); largest difference to the polar masses {largest:.2e}",
+        "reference grid: {:.1} µs per frame ({} frames); largest difference to the column masses {largest:.2e}",
         reference_s * 1e6 / sample.len() as f64,
         sample.len()
     );
@@ -217,7 +179,7 @@ fn main() {
     let take = 60_000.min(n);
     let started = Instant::now();
     for f in &predicted[..take] {
-        let m = masses(&zones, f, &mut work);
+        let m = zones.masses_of_frame(f, &mut work);
         let s = streams
             .entry((f.driver.clone(), f.phase))
             .or_insert_with(|| {

@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release -p gazemap-attention --example emission_variants`
 
-use gazemap_attention::drives::drive_truth;
+use gazemap_attention::drives::{drive_truth, predict_whole};
 use gazemap_attention::evaluate::{Tally, table_markdown};
 use gazemap_attention::{
     AttentionParams, EmissionPrior, HmmParams, MassWorkspace, RecordingInput, ZoneHmm, ZoneSet,
@@ -12,12 +12,7 @@ use gazemap_attention::{
 };
 use gazemap_formats::{FrameRecord, Phase};
 use gazemap_study::simulator::drive::simulate_drive;
-use gazemap_study::stream::Outcome;
-use gazemap_study::{
-    Config, GazeModelParams, Normalization, PredictOptions, Preset, RegionKind, StreamPredictor,
-    simulate,
-};
-use nalgebra::Point3;
+use gazemap_study::{Config, GazeModelParams, Preset, simulate};
 
 fn main() {
     let config = Config::from_toml_str(
@@ -40,18 +35,7 @@ fn main() {
         .unwrap()
         .fit(records.iter().copied(), study.markers(), &mut |_, _, _| {})
         .unwrap();
-    let options = PredictOptions {
-        region: RegionKind::Ellipse,
-        level: 0.95,
-        normalization: Normalization::Whole,
-    }
-    .check()
-    .unwrap();
-    let mut p = StreamPredictor::new(&model, options);
-    for r in &drive.frames {
-        p.push(r.clone()).unwrap();
-    }
-    let predicted = p.finish().unwrap();
+    let predicted = predict_whole(&model, &drive.frames).unwrap();
     let mut work = MassWorkspace::default();
     let t = std::time::Instant::now();
     let input = RecordingInput {
@@ -60,20 +44,7 @@ fn main() {
         times: predicted.iter().map(|f| f.time_s).collect(),
         masses: predicted
             .iter()
-            .map(|f| match &f.outcome {
-                Outcome::Predicted(p) => {
-                    let mut m = vec![0.0; zones.len()];
-                    zones.masses(
-                        &p.distribution,
-                        &p.target_frame,
-                        &Point3::from(p.pose.position_m),
-                        &mut work,
-                        &mut m,
-                    );
-                    Some(m)
-                }
-                _ => None,
-            })
+            .map(|f| zones.masses_of_frame(f, &mut work))
             .collect(),
     };
     println!(

@@ -7,15 +7,15 @@
 
 use gazemap_formats::{FrameRecord, MarkerSet, Phase};
 use gazemap_study::simulator::drive::{DriveRecording, simulate_drive};
-use gazemap_study::stream::Outcome;
+use gazemap_study::stream::PredictedFrame;
 use gazemap_study::{
-    Config, Normalization, PredictOptions, RegionKind, StreamPredictor, ValidGazeModelParams,
+    Config, GazeModel, Normalization, PredictOptions, RegionKind, StreamPredictor,
+    ValidGazeModelParams,
 };
-use nalgebra::Point3;
 
 use crate::evaluate::{MethodScores, Tally, TrueGlance, Truth};
 use crate::glances::Glance;
-use crate::zones::{MassWorkspace, ZoneSet};
+use crate::zones::ZoneSet;
 use crate::{
     AttentionError, AttentionParams, RecordingAttention, RecordingInput, ZoneHmm, analyse,
 };
@@ -101,45 +101,8 @@ pub fn evaluate_drives(
         .fit(training.iter().copied(), markers, &mut |_, _, _| {})
         .map_err(study("fitting the drives' model"))?;
     for drive in drives {
-        let options = PredictOptions {
-            region: RegionKind::Ellipse,
-            level: 0.95,
-            normalization: Normalization::Whole,
-        }
-        .check()
-        .map_err(study("prediction options"))?;
-        let mut predictor = StreamPredictor::new(&fitted, options);
-        for r in &drive.frames {
-            predictor
-                .push(r.clone())
-                .map_err(study("predicting the drive"))?;
-        }
-        let predicted = predictor.finish().map_err(study("predicting the drive"))?;
-        use rayon::prelude::*;
-        let masses: Vec<Option<Vec<f64>>> = predicted
-            .par_chunks(1024)
-            .flat_map_iter(|chunk| {
-                let mut work = MassWorkspace::default();
-                chunk
-                    .iter()
-                    .map(|f| match &f.outcome {
-                        Outcome::Predicted(p) => {
-                            let mut m = vec![0.0; zones.len()];
-                            let head = Point3::from(p.pose.position_m);
-                            zones.masses(
-                                &p.distribution,
-                                &p.target_frame,
-                                &head,
-                                &mut work,
-                                &mut m,
-                            );
-                            Some(m)
-                        }
-                        _ => None,
-                    })
-                    .collect::<Vec<_>>()
-            })
-            .collect();
+        let predicted = predict_whole(&fitted, &drive.frames)?;
+        let masses = zones.masses_of_frames(&predicted);
         let input = RecordingInput {
             driver: drive.driver.clone(),
             phase: Phase::Driving,
@@ -158,6 +121,28 @@ pub fn evaluate_drives(
     }
     let scores = tally.finish(zones);
     Ok((folds, scores))
+}
+
+/// The predictions of a model for frames of one recording, with whole-input normalization on
+/// the frames themselves (95% ellipses), as `gazemap attend` offline does.
+pub fn predict_whole<'a>(
+    model: &GazeModel,
+    frames: impl IntoIterator<Item = &'a FrameRecord>,
+) -> Result<Vec<PredictedFrame>, AttentionError> {
+    let options = PredictOptions {
+        region: RegionKind::Ellipse,
+        level: 0.95,
+        normalization: Normalization::Whole,
+    }
+    .check()
+    .map_err(study("prediction options"))?;
+    let mut predictor = StreamPredictor::new(model, options);
+    for r in frames {
+        predictor
+            .push(r.clone())
+            .map_err(study("predicting the frames"))?;
+    }
+    predictor.finish().map_err(study("predicting the frames"))
 }
 
 /// The truth per frame as CSV: `driver,phase,frame,time_s,marker,zone` (empty marker: the

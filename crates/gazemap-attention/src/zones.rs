@@ -10,24 +10,27 @@
 //! mapped to the driver-camera frame point by point through the frame's [`TargetFrame`], so the
 //! cells are exact in the space they are defined in, whatever the marker mapping.
 //!
-//! **Masses.** [`ZoneSet::masses`] integrates in polar coordinates of the normalized Gaussian
-//! (`u = (θ − μθ)/σθ`, `v = (φ − μφ)/σφ`): along each ray the radial mass is closed-form
-//! (`e^{−r0²/2} − e^{−r1²/2}`) between the ray's zone-boundary crossings, which are found by
-//! sphere tracing with the classification's margin and a root of the zone's boundary function
-//! (module `polar`); the rays are integrated by adaptive Simpson over the ray angle. 2.5–5
-//! times faster in CPU time than the adaptive grid it replaced (BENCHMARKS.md) (module `quadrature`, kept as
-//! [`ZoneSet::masses_reference`]: the tests' reference and the method of polygon zones), with
-//! which it agrees to 1e-3 (tested on random distributions and head positions). Both sum to 1
-//! and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
+//! **Masses.** [`ZoneSet::masses`] integrates column by column (module `columns`): for a fixed
+//! θ the model-space directions run along a great circle, on which the marker cells (the
+//! normal cones of the convex hull of the markers projected on the circle's plane) and the
+//! cut-off are closed form, so a column's mass in each zone is a sum of normal-CDF differences
+//! in φ; the columns are integrated over θ by adaptive Simpson. Several times faster in CPU
+//! time than the adaptive grid kept as [`ZoneSet::masses_reference`] (module `quadrature`: the
+//! tests' reference and the method of polygon zones; BENCHMARKS.md), with which it agrees to
+//! 3e-3, the grid's own error (tested on random distributions and head positions). Both sum to
+//! 1 and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
 //! distributions on zone boundaries). A classification's margin (the angle a direction can
 //! move before another zone's marker is nearer, or before the cut-off) is a lower bound: the
 //! angle to a marker is 1-Lipschitz in the direction.
 
+use std::borrow::Borrow;
 use std::f64::consts::PI;
 
 use gazemap_formats::{MarkerGroup, MarkerSet, ZoneRole, ZonesFile};
 use gazemap_study::model::TargetFrame;
+use gazemap_study::stream::{Outcome, PredictedFrame};
 use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 
 use crate::AttentionError;
 
@@ -374,6 +377,42 @@ impl ZoneSet {
     /// The zone a marker's cell belongs to.
     pub fn zone_of_marker(&self, id: u32) -> Option<usize> {
         self.zones.iter().position(|z| z.markers.contains(&id))
+    }
+
+    /// The zone masses of a predicted frame ([`ZoneSet::masses`] at its distribution, target
+    /// frame and head position; `None` for a frame without a prediction).
+    pub fn masses_of_frame(
+        &self,
+        f: &PredictedFrame,
+        work: &mut MassWorkspace,
+    ) -> Option<Vec<f64>> {
+        match &f.outcome {
+            Outcome::Predicted(p) => {
+                let mut m = vec![0.0; self.len()];
+                let head = Point3::from(p.pose.position_m);
+                self.masses(&p.distribution, &p.target_frame, &head, work, &mut m);
+                Some(m)
+            }
+            _ => None,
+        }
+    }
+
+    /// [`ZoneSet::masses_of_frame`] of every frame, in their order, on all threads (chunks of
+    /// 2048 frames, one workspace each).
+    pub fn masses_of_frames<F: Borrow<PredictedFrame> + Sync>(
+        &self,
+        frames: &[F],
+    ) -> Vec<Option<Vec<f64>>> {
+        frames
+            .par_chunks(2048)
+            .flat_map_iter(|chunk| {
+                let mut work = MassWorkspace::default();
+                chunk
+                    .iter()
+                    .map(|f| self.masses_of_frame(f.borrow(), &mut work))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
     }
 
     /// The angular cut-off of the marker cells, radians.

@@ -149,10 +149,10 @@ fn zone_masses_sum_to_one_and_match_sampling() {
 }
 
 #[test]
-fn polar_masses_agree_with_the_reference_grid() {
+fn column_masses_agree_with_the_reference_grid() {
     // Random distributions (σθ log-uniform in 1°–25°, σφ/σθ in 1/4–4 within the same range, means within 10° of a random
     // marker, so most straddle zone boundaries) and head positions, in the three frames of the
-    // model's angle space: the polar method against the adaptive grid it replaced (both match
+    // model's angle space: the column method against the adaptive reference grid (both match
     // sampling to 1e-3 in `zone_masses_sum_to_one_and_match_sampling`).
     let m = markers();
     let zones = ZoneSet::from_markers(&m).unwrap();
@@ -235,7 +235,7 @@ fn polar_masses_agree_with_the_reference_grid() {
     // The grid's own error reaches 2.7e-3 on wide distributions (σ of 20° and more): where
     // the two differ most, 4 million samples decide (standard error ≤ 2.5e-4, so 1e-3 is
     // four of them). On every case that differed by more than 1e-3 sampling sided with the
-    // polar method.
+    // column method.
     assert!(
         worst.0 < 3e-3,
         "largest difference {}: {}",
@@ -259,7 +259,7 @@ fn polar_masses_agree_with_the_reference_grid() {
             let mc = c as f64 / n as f64;
             assert!(
                 (q - mc).abs() < 1e-3,
-                "{d:?} {frame:?} zone {}: polar {q}, sampling {mc}, grid {}",
+                "{d:?} {frame:?} zone {}: columns {q}, sampling {mc}, grid {}",
                 zones.zones()[z].name,
                 slow[z]
             );

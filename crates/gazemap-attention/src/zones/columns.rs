@@ -12,14 +12,18 @@
 //! `q = D^{−1/2} p` farthest in the direction f, so the cells along the column are the normal
 //! cones of the convex hull of the q's, walked by gift wrapping (a tie of markers i, j at the
 //! γ of the normal of `q_j − q_i`), and the cut-off `d_camera·u ≥ cos c` is the arc
-//! `|γ − ∠q| ≤ acos(cos c / |q|)`. The column's mass in a zone is therefore a sum of
-//! differences of the normal CDF in φ at these closed-form boundaries: exact, with no
-//! truncation (the window of ±6 σφ ends with the tails' mass in its end zones). Over θ the
-//! columns are integrated by adaptive Simpson's rule in `p = Φ((θ − μθ)/σθ)` (so the weight is
-//! the interval's length) on dyadic nodes, whose normal quantiles are tabulated once, from 4
-//! base intervals, split while Richardson's estimate of an interval's error exceeds its share
-//! of the tolerance. A frame whose mean's certified margin exceeds the angular radius of the
-//! r = 5.26 disk (mass beyond 1e-6) takes one classification.
+//! `|γ − ∠q| ≤ acos(cos c / |q|)`. Both are walked with vectors and a pseudo-angle (no
+//! trigonometry per step); φ is taken (one `atan2`) only where the zone changes. The column's
+//! mass in a zone is therefore a sum of differences of the normal CDF in φ at closed-form
+//! boundaries: exact, with no truncation (the window of ±6 σφ ends with the tails' mass in its
+//! end zones). Over θ the columns are integrated by adaptive Simpson's rule in
+//! `t = Φ(u/2)`, `u = (θ − μθ)/σθ` (weight `dp/dt = 2 e^{−3u²/8}` of the mass `p = Φ(u)`; wider
+//! than p itself in the tails, so that a zone out there is not stepped over), on dyadic nodes
+//! whose quantiles are tabulated once, from 8 base intervals, split while Richardson's estimate
+//! of an interval's error exceeds 1e-4 of its width, or a tenth of that where a zone appears or
+//! ends inside the interval (kinks, and steep onsets where a cell boundary runs nearly along the
+//! columns). A frame whose mean's certified margin exceeds the angular radius of the r = 5.26
+//! disk (mass beyond 1e-6) takes one classification.
 
 use std::f64::consts::PI;
 use std::sync::OnceLock;
@@ -38,10 +42,13 @@ const DISK: f64 = 5.26;
 /// Levels of the dyadic nodes in p (`k / 2^LEVELS`).
 const LEVELS: u32 = 12;
 /// Base intervals of p (a power of two).
-const BASE: usize = 4;
+const BASE: usize = 8;
 /// Tolerance of the θ quadrature: an interval of width w in p is accepted when Richardson's
 /// estimate of its error is below `TOL · w` in every zone.
-const TOL: f64 = 5e-5;
+const TOL: f64 = 1e-4;
+
+/// A zone's weighted share of a column above which it counts as present in the column.
+const ONSET: f64 = 1e-6;
 
 /// Reusable buffers of [`ZoneSet::masses`].
 #[derive(Debug, Clone, Default)]
@@ -89,7 +96,8 @@ pub(crate) fn normal_cdf(x: f64) -> f64 {
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * (-z * z).exp();
     if x >= 0.0 {
         0.5 * (1.0 + erf)
@@ -108,6 +116,8 @@ struct Columns<'a> {
     scale: Option<Vector3<f64>>,
     /// The zone of directions beyond every cut-off.
     beyond: usize,
+    /// (sin, cos) of φ at the window's start and end.
+    window: ((f64, f64), (f64, f64)),
 }
 
 /// The running sum of one column: the zone since the last boundary and Φ there.
@@ -115,16 +125,25 @@ struct Walk<'o> {
     zone: usize,
     cdf: f64,
     out: &'o mut [f64],
+    /// φ at the window's start, μφ, σφ.
+    phi_start: f64,
+    mean: f64,
+    sd: f64,
+    /// √D11, √D22 (f = D^{1/2} e).
+    k: (f64, f64),
 }
 
 impl Walk<'_> {
-    /// The zone changes to `z` at `φ`.
-    fn cross(&mut self, z: usize, phi: f64, d: &GazeDistribution) {
+    /// The zone changes to `z` at the direction `f` (f-space, any length).
+    fn cross(&mut self, z: usize, f: [f64; 2]) {
         if self.zone == usize::MAX {
             // The window's start: the mass before it goes to the first zone.
             self.zone = z;
         } else if z != self.zone {
-            let c = normal_cdf((phi - d.phi) / d.sd_phi);
+            // φ of e ∝ D^{−1/2} f, unwrapped into the window (narrower than 2π).
+            let a = (f[1] / self.k.1).atan2(f[0] / self.k.0);
+            let phi = a + 2.0 * PI * ((self.phi_start - 1e-9 - a) / (2.0 * PI)).ceil();
+            let c = normal_cdf((phi - self.mean) / self.sd);
             self.out[self.zone] += c - self.cdf;
             self.cdf = c;
             self.zone = z;
@@ -132,9 +151,20 @@ impl Walk<'_> {
     }
 }
 
-/// `x + 2πk` for the integer k that puts it in `[from, from + 2π)`.
-fn unwrap_from(x: f64, from: f64) -> f64 {
-    x + 2.0 * PI * ((from - x) / (2.0 * PI)).ceil()
+/// A pseudo-angle of `(x, y)` in `[0, 4)`: increasing with the angle `atan2(y, x)` taken in
+/// `[0, 2π)` (0 for the zero vector).
+fn pseudo_angle(x: f64, y: f64) -> f64 {
+    let s = x.abs() + y.abs();
+    if s == 0.0 {
+        return 0.0;
+    }
+    if y >= 0.0 {
+        if x >= 0.0 { y / s } else { 1.0 - x / s }
+    } else if x < 0.0 {
+        2.0 - y / s
+    } else {
+        3.0 + x / s
+    }
 }
 
 impl Columns<'_> {
@@ -164,34 +194,18 @@ impl Columns<'_> {
                 .iter()
                 .map(|w| [(-st * w.x - ct * w.z) / k1, w.y / k2]),
         );
-        let isotropic = k1 == k2;
-        // φ ↔ γ (the angle of f = D^{1/2} e), both unwrapped: |φ − γ| < π/2.
-        let to_gamma = |phi: f64| {
-            if isotropic {
-                return phi;
-            }
-            let (s, c) = phi.sin_cos();
-            let g = (k2 * s).atan2(k1 * c);
-            g + 2.0 * PI * ((phi - g) / (2.0 * PI)).round()
-        };
-        let to_phi = |gamma: f64| {
-            if isotropic {
-                return gamma;
-            }
-            let (s, c) = gamma.sin_cos();
-            let p = (k1 * s).atan2(k2 * c);
-            p + 2.0 * PI * ((gamma - p) / (2.0 * PI)).round()
-        };
-        let (g_start, g_end) = (
-            to_gamma(d.phi - WINDOW * d.sd_phi),
-            to_gamma(d.phi + WINDOW * d.sd_phi),
-        );
+        // The window's ends in f-space, and pseudo-angles counted from its start.
+        let ((ss, cs), (se, ce)) = self.window;
+        let fs = [k1 * cs, k2 * ss];
+        let fe = [k1 * ce, k2 * se];
+        let rel =
+            |v: [f64; 2]| pseudo_angle(v[0] * fs[0] + v[1] * fs[1], fs[0] * v[1] - fs[1] * v[0]);
+        let p_end = rel(fe);
         // The support of q in the direction of the window's start.
-        let (sg, cg) = g_start.sin_cos();
         let mut i = 0;
         let mut best = f64::NEG_INFINITY;
         for (k, p) in q.iter().enumerate() {
-            let c = cg * p[0] + sg * p[1];
+            let c = fs[0] * p[0] + fs[1] * p[1];
             if c > best {
                 best = c;
                 i = k;
@@ -202,75 +216,76 @@ impl Columns<'_> {
             zone: usize::MAX,
             cdf: 0.0,
             out,
+            phi_start: d.phi - WINDOW * d.sd_phi,
+            mean: d.phi,
+            sd: d.sd_phi,
+            k: (k1, k2),
         };
-        let mut at = g_start;
+        let (mut p_at, mut f_at) = (0.0, fs);
         let c0 = zones.cutoff_cos;
         for _ in 0..=2 * q.len() + 2 {
             // The next hull vertex counter-clockwise (every other point left of i → j; of
             // collinear ones the farther).
             let qi = q[i];
-            let mut next: Option<(usize, [f64; 2])> = None;
+            let (mut j, mut c) = (usize::MAX, [0.0, 0.0]);
             for (k, qk) in q.iter().enumerate() {
                 let v = [qk[0] - qi[0], qk[1] - qi[1]];
-                if k == i || (v[0] == 0.0 && v[1] == 0.0) {
-                    continue;
-                }
-                match next {
-                    None => next = Some((k, v)),
-                    Some((_, c)) => {
-                        let cross = c[0] * v[1] - c[1] * v[0];
-                        if cross < 0.0
-                            || (cross == 0.0 && v[0] * v[0] + v[1] * v[1] > c[0] * c[0] + c[1] * c[1])
-                        {
-                            next = Some((k, v));
-                        }
-                    }
+                let cross = c[0] * v[1] - c[1] * v[0];
+                // (Against the zero vector of no candidate yet every cross product is 0: the
+                // first point unlike q_i is taken by the length test.)
+                if (cross < 0.0
+                    || (cross == 0.0 && v[0] * v[0] + v[1] * v[1] > c[0] * c[0] + c[1] * c[1]))
+                    && k != i
+                {
+                    j = k;
+                    c = v;
                 }
             }
-            // The tie with it: f along the outward normal (v_y, −v_x) of the edge.
-            let tie = next.map_or(f64::INFINITY, |(_, v)| {
-                unwrap_from((-v[0]).atan2(v[1]), at - 1e-12)
+            let next = (j != usize::MAX).then_some((j, c));
+            // The tie with it: f along the outward normal (v_y, −v_x) of the edge; a tie
+            // "before" the current position lies a turn later, beyond the window.
+            let tie = next.and_then(|(j, v)| {
+                let n = [v[1], -v[0]];
+                let p = rel(n);
+                (p >= p_at && p < p_end).then_some((j, p, n))
             });
-            let end = tie.min(g_end);
-            // Marker i's cut-off arcs within [at, end].
+            let p_to = tie.map_or(p_end, |(_, p, _)| p);
+            // Marker i's cut-off arc within [p_at, p_to].
             let zone = zones.marker_zone[i];
-            let r = qi[0].hypot(qi[1]);
+            let r = (qi[0] * qi[0] + qi[1] * qi[1]).sqrt();
             if c0 <= -r {
-                walk.cross(zone, to_phi(at), d);
+                walk.cross(zone, f_at);
             } else if c0 >= r {
-                walk.cross(self.beyond, to_phi(at), d);
+                walk.cross(self.beyond, f_at);
             } else {
-                let half = (c0 / r).acos();
-                let centre = unwrap_from(qi[1].atan2(qi[0]) + half, at) - half;
-                let (mut lo, mut hi) = (centre - half, centre + half);
-                let mut x = at;
-                loop {
-                    if x < lo {
-                        walk.cross(self.beyond, to_phi(x), d);
-                        if lo >= end {
-                            break;
-                        }
-                        x = lo;
-                    }
-                    walk.cross(zone, to_phi(x), d);
-                    if hi >= end {
-                        break;
-                    }
-                    walk.cross(self.beyond, to_phi(hi), d);
-                    x = hi;
-                    lo += 2.0 * PI;
-                    hi += 2.0 * PI;
-                    if lo >= end {
-                        break;
+                let (cb, sb) = (c0 / r, (1.0 - (c0 / r) * (c0 / r)).max(0.0).sqrt());
+                let (hx, hy) = (qi[0] / r, qi[1] / r);
+                let enter = [hx * cb + hy * sb, -hx * sb + hy * cb];
+                let leave = [hx * cb - hy * sb, hx * sb + hy * cb];
+                let (pl, ph) = (rel(enter), rel(leave));
+                let inside = if pl <= ph {
+                    pl <= p_at && p_at <= ph
+                } else {
+                    p_at <= ph || p_at >= pl
+                };
+                walk.cross(if inside { zone } else { self.beyond }, f_at);
+                let mut events = [(pl, zone, enter), (ph, self.beyond, leave)];
+                if ph < pl {
+                    events.swap(0, 1);
+                }
+                for (p, z, f) in events {
+                    if p > p_at && p < p_to {
+                        walk.cross(z, f);
                     }
                 }
             }
-            match next {
-                Some((j, _)) if tie < g_end => {
-                    at = tie;
+            match tie {
+                Some((j, p, n)) => {
+                    p_at = p;
+                    f_at = n;
                     i = j;
                 }
-                _ => break,
+                None => break,
             }
         }
         walk.out[walk.zone] += 1.0 - walk.cdf;
@@ -291,6 +306,19 @@ impl ZoneSet {
         head_camera: &Point3<f64>,
         work: &mut MassWorkspace,
         out: &mut [f64],
+    ) {
+        self.masses_columns(d, frame, head_camera, work, out, true);
+    }
+
+    /// [`ZoneSet::masses`], with (`single`) or without the single-zone shortcut.
+    fn masses_columns(
+        &self,
+        d: &GazeDistribution,
+        frame: &TargetFrame,
+        head_camera: &Point3<f64>,
+        work: &mut MassWorkspace,
+        out: &mut [f64],
+        single: bool,
     ) {
         if !self.polygons.is_empty()
             || self.marker_positions.is_empty()
@@ -314,7 +342,7 @@ impl ZoneSet {
             // x ↦ Sx/|Sx| on unit vectors: |(I − ŷŷᵀ) S t| / |Sx| ≤ s_max / s_min.
             TargetFrame::Scaled(s) => s.abs().max() / s.abs().min(),
         };
-        if centre.margin > lipschitz * DISK * d.sd_theta.max(d.sd_phi) {
+        if single && centre.margin > lipschitz * DISK * d.sd_theta.max(d.sd_phi) {
             out[centre.zone] = 1.0;
             return;
         }
@@ -341,6 +369,10 @@ impl ZoneSet {
             model,
             scale,
             beyond: self.elsewhere.unwrap_or(self.road),
+            window: (
+                (d.phi - WINDOW * d.sd_phi).sin_cos(),
+                (d.phi + WINDOW * d.sd_phi).sin_cos(),
+            ),
         };
         let k = self.len();
         let u = nodes();
@@ -413,7 +445,13 @@ fn simpson(
     c.weighted(u[kr], q, &mut arena[or..or + k]);
     let half = (ks.2 - ks.0) as f64 / n as f64 / 2.0;
     let mut err = 0.0f64;
+    // A zone present at some of the five columns and absent at others appears or ends inside
+    // the interval (a kink, or the steep onset of a boundary nearly along the columns):
+    // Richardson's estimate is unreliable there, so the interval takes a tenth of the tolerance.
+    let mut onset = false;
     for z in 0..k {
+        let present = [offsets.0, ol, offsets.1, or, offsets.2].map(|o| arena[o + z] > ONSET);
+        onset |= present.iter().any(|&p| p) && !present.iter().all(|&p| p);
         let left = half / 6.0 * (arena[offsets.0 + z] + 4.0 * arena[ol + z] + arena[offsets.1 + z]);
         let right =
             half / 6.0 * (arena[offsets.1 + z] + 4.0 * arena[or + z] + arena[offsets.2 + z]);
@@ -421,14 +459,151 @@ fn simpson(
         arena[sr + z] = right;
         err = err.max((left + right - arena[whole + z]).abs());
     }
-    if err <= 15.0 * TOL * 2.0 * half || kl - ks.0 < 2 {
+    let tol = if onset { 0.1 * TOL } else { TOL };
+    if err <= 15.0 * tol * 2.0 * half || kl - ks.0 < 2 {
         for (z, o) in out.iter_mut().enumerate() {
             let two = arena[sl + z] + arena[sr + z];
             *o += two + (two - arena[whole + z]) / 15.0;
         }
     } else {
-        simpson(c, arena, q, k, ((ks.0, kl, ks.1), (offsets.0, ol, offsets.1), sl), out);
-        simpson(c, arena, q, k, ((ks.1, kr, ks.2), (offsets.1, or, offsets.2), sr), out);
+        simpson(
+            c,
+            arena,
+            q,
+            k,
+            ((ks.0, kl, ks.1), (offsets.0, ol, offsets.1), sl),
+            out,
+        );
+        simpson(
+            c,
+            arena,
+            q,
+            k,
+            ((ks.1, kr, ks.2), (offsets.1, or, offsets.2), sr),
+            out,
+        );
     }
     arena.truncate(m);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gazemap_study::Config;
+    use gazemap_study::simulator::car::Car;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn the_normal_cdf_matches_pinned_values() {
+        // Φ at 0, ±1, ±2, 3 (scipy.stats.norm.cdf, 16 digits).
+        for (x, p) in [
+            (0.0, 0.5),
+            (1.0, 0.841_344_746_068_542_9),
+            (-1.0, 0.158_655_253_931_457_05),
+            (2.0, 0.977_249_868_051_820_8),
+            (-2.0, 0.022_750_131_948_179_195),
+            (3.0, 0.998_650_101_968_369_9),
+        ] {
+            assert!(
+                (normal_cdf(x) - p).abs() < 1.5e-7,
+                "Φ({x}) = {}",
+                normal_cdf(x)
+            );
+        }
+        // The nodes' weights integrate to the Gaussian's mass (trapezoid rule in t).
+        let n = nodes();
+        let total: f64 = n.iter().map(|(_, w)| w).sum::<f64>() / (n.len() - 1) as f64;
+        assert!((total - 1.0).abs() < 1e-6, "{total}");
+    }
+
+    #[test]
+    fn the_single_zone_shortcut_changes_no_mass() {
+        // Narrow distributions (σ 0.5°–3°, where the shortcut fires) at random markers and head
+        // positions, plus a mean on a cell boundary and one spanning three zones (where it must
+        // not): the masses with the shortcut equal those without it to the tail it ignores
+        // (1e-6) plus the quadrature's tolerance.
+        let markers = Car::new(&Config::default().car).unwrap().markers().clone();
+        let zones = ZoneSet::from_markers(&markers).unwrap();
+        let ids: Vec<u32> = markers.iter().map(|m| m.id).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut work = MassWorkspace::default();
+        let (mut a, mut b) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+        let angles = |d: Vector3<f64>| ((-d.x).atan2(-d.z), d.y.asin());
+        let head = Point3::new(0.0, 0.05, 0.75);
+        let dir = |id: u32| (markers.get(id).unwrap().position_m - head).normalize();
+        let mut cases = Vec::new();
+        for _ in 0..200 {
+            let id = ids[rng.random_range(0..ids.len())];
+            let (t, p) = angles(dir(id));
+            let sd = rng.random_range(0.5f64..3.0).to_radians();
+            cases.push(GazeDistribution {
+                theta: t + rng.random_range(-4f64..4.0).to_radians(),
+                phi: p + rng.random_range(-4f64..4.0).to_radians(),
+                sd_theta: sd,
+                sd_phi: sd * rng.random_range(0.5..2.0),
+            });
+        }
+        // A mean on the boundary of the road (marker 1) and the left mirror (14), found by
+        // bisection between them; and the centroid of a road marker, the speedometer and the
+        // radio (7, 19, 20), wide enough to span the three zones.
+        let mut units = Vec::new();
+        zones.marker_directions(&head, &mut units);
+        let (road, mirror) = (angles(dir(1)), angles(dir(14)));
+        let at = |t: f64| {
+            (
+                road.0 + t * (mirror.0 - road.0),
+                road.1 + t * (mirror.1 - road.1),
+            )
+        };
+        let zone =
+            |(t, p): (f64, f64)| zones.classify_model_angles(t, p, &TargetFrame::Camera, &units);
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..50 {
+            let mid = 0.5 * (lo + hi);
+            if zone(at(mid)) == zone(at(0.0)) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let (theta, phi) = at(lo);
+        cases.push(GazeDistribution {
+            theta,
+            phi,
+            sd_theta: 0.02,
+            sd_phi: 0.02,
+        });
+        let three: Vec<(f64, f64)> = [7, 19, 20].iter().map(|&i| angles(dir(i))).collect();
+        cases.push(GazeDistribution {
+            theta: three.iter().map(|a| a.0).sum::<f64>() / 3.0,
+            phi: three.iter().map(|a| a.1).sum::<f64>() / 3.0,
+            sd_theta: 0.15,
+            sd_phi: 0.15,
+        });
+        let mut fired = 0;
+        for (i, d) in cases.iter().enumerate() {
+            let frame = if i % 2 == 0 {
+                TargetFrame::Camera
+            } else {
+                TargetFrame::Rotated(nalgebra::Rotation3::from_euler_angles(0.05, -0.1, 0.02))
+            };
+            zones.masses_columns(d, &frame, &head, &mut work, &mut a, true);
+            zones.masses_columns(d, &frame, &head, &mut work, &mut b, false);
+            if a.contains(&1.0) {
+                fired += 1;
+            }
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() < 1e-4, "{d:?}: {a:?} vs {b:?}");
+            }
+        }
+        for (d, spans) in cases[cases.len() - 2..].iter().zip([2, 3]) {
+            zones.masses(d, &TargetFrame::Camera, &head, &mut work, &mut a);
+            assert!(
+                a.iter().filter(|&&m| m > 0.01).count() >= spans,
+                "{d:?}: {a:?}"
+            );
+        }
+        assert!(fired >= 20, "the shortcut fired {fired} times");
+    }
 }

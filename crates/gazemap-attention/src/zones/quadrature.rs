@@ -1,6 +1,6 @@
-//! The reference zone-mass quadrature ([`ZoneSet::masses_reference`]; the method before the
-//! polar one of `super::polar`, about 1.3 ms per frame): kept as the reference of the tests
-//! and as the method of zone sets with polygons.
+//! The reference zone-mass quadrature ([`ZoneSet::masses_reference`]; the first method, about
+//! 1.3 ms per frame, before the column method of `super::columns`): kept as the reference of the
+//! tests and as the method of zone sets with polygons.
 //!
 //! In the normalized coordinates `u = (θ − μθ)/σθ`, `v = (φ − μφ)/σφ` the square `[−4.5, 4.5]²`
 //! is cut into 12 × 12 cells whose weights are exact products of normal probabilities (the
