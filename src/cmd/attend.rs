@@ -22,7 +22,7 @@ use gazemap_formats::{
     FormatError, FrameRecord, FramesReader, MarkerSet, Phase, ZonesFile, check_output,
     write_bytes_atomic, write_text_atomic, write_together,
 };
-use gazemap_study::stream::{Outcome, PredictedFrame};
+use gazemap_study::stream::PredictedFrame;
 use gazemap_study::{GazeModel, Normalization, PredictOptions, RegionKind, StreamPredictor};
 use rayon::prelude::*;
 

@@ -39,12 +39,13 @@ use super::{ZoneSet, to_camera};
 const WINDOW: f64 = 6.0;
 /// Radius, in σ, of the disk whose single zone skips the quadrature (mass beyond: 1e-6).
 const DISK: f64 = 5.26;
-/// Levels of the dyadic nodes in p (`k / 2^LEVELS`).
+/// Levels of the dyadic nodes in t (`k / 2^LEVELS`).
 const LEVELS: u32 = 12;
-/// Base intervals of p (a power of two).
+/// Base intervals of t (a power of two).
 const BASE: usize = 8;
-/// Tolerance of the θ quadrature: an interval of width w in p is accepted when Richardson's
-/// estimate of its error is below `TOL · w` in every zone.
+/// Tolerance of the θ quadrature: an interval of width w in t is accepted when Richardson's
+/// estimate of its error is below `TOL · w` in every zone (a tenth of it where a zone appears
+/// or ends in the interval).
 const TOL: f64 = 1e-4;
 
 /// A zone's weighted share of a column above which it counts as present in the column.
@@ -53,6 +54,8 @@ const ONSET: f64 = 1e-6;
 /// Reusable buffers of [`ZoneSet::masses`].
 #[derive(Debug, Clone, Default)]
 pub struct MassWorkspace {
+    /// No single-zone shortcut (the tests' unpruned masses).
+    exhaustive: bool,
     units: Vec<Vector3<f64>>,
     model: Vec<Vector3<f64>>,
     q: Vec<[f64; 2]>,
@@ -307,19 +310,6 @@ impl ZoneSet {
         work: &mut MassWorkspace,
         out: &mut [f64],
     ) {
-        self.masses_columns(d, frame, head_camera, work, out, true);
-    }
-
-    /// [`ZoneSet::masses`], with (`single`) or without the single-zone shortcut.
-    fn masses_columns(
-        &self,
-        d: &GazeDistribution,
-        frame: &TargetFrame,
-        head_camera: &Point3<f64>,
-        work: &mut MassWorkspace,
-        out: &mut [f64],
-        single: bool,
-    ) {
         if !self.polygons.is_empty()
             || self.marker_positions.is_empty()
             || WINDOW * d.sd_phi >= 0.95 * PI
@@ -342,7 +332,7 @@ impl ZoneSet {
             // x ↦ Sx/|Sx| on unit vectors: |(I − ŷŷᵀ) S t| / |Sx| ≤ s_max / s_min.
             TargetFrame::Scaled(s) => s.abs().max() / s.abs().min(),
         };
-        if single && centre.margin > lipschitz * DISK * d.sd_theta.max(d.sd_phi) {
+        if !work.exhaustive && centre.margin > lipschitz * DISK * d.sd_theta.max(d.sd_phi) {
             out[centre.zone] = 1.0;
             return;
         }
@@ -424,7 +414,7 @@ impl ZoneSet {
 /// columns in the arena, and the offset of its Simpson estimate.
 type Interval = ((usize, usize, usize), (usize, usize, usize), usize);
 
-/// Adaptive Simpson over p on an interval (its columns and Simpson estimate in `arena`, k
+/// Adaptive Simpson over t on an interval (its columns and Simpson estimate in `arena`, k
 /// values each); adds the interval's masses to `out`.
 fn simpson(
     c: &Columns<'_>,
@@ -588,8 +578,10 @@ mod tests {
             } else {
                 TargetFrame::Rotated(nalgebra::Rotation3::from_euler_angles(0.05, -0.1, 0.02))
             };
-            zones.masses_columns(d, &frame, &head, &mut work, &mut a, true);
-            zones.masses_columns(d, &frame, &head, &mut work, &mut b, false);
+            work.exhaustive = false;
+            zones.masses(d, &frame, &head, &mut work, &mut a);
+            work.exhaustive = true;
+            zones.masses(d, &frame, &head, &mut work, &mut b);
             if a.contains(&1.0) {
                 fired += 1;
             }
@@ -597,6 +589,7 @@ mod tests {
                 assert!((x - y).abs() < 1e-4, "{d:?}: {a:?} vs {b:?}");
             }
         }
+        work.exhaustive = false;
         for (d, spans) in cases[cases.len() - 2..].iter().zip([2, 3]) {
             zones.masses(d, &TargetFrame::Camera, &head, &mut work, &mut a);
             assert!(
