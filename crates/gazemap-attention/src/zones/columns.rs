@@ -191,11 +191,12 @@ impl Columns<'_> {
             None => (1.0, 1.0),
             Some(s) => ((s.x * s.x * st * st + s.z * s.z * ct * ct).sqrt(), s.y),
         };
+        let (r1, r2) = (1.0 / k1, 1.0 / k2);
         q.clear();
         q.extend(
             self.model
                 .iter()
-                .map(|w| [(-st * w.x - ct * w.z) / k1, w.y / k2]),
+                .map(|w| [(-st * w.x - ct * w.z) * r1, w.y * r2]),
         );
         // The window's ends in f-space, and pseudo-angles counted from its start.
         let ((ss, cs), (se, ce)) = self.window;
