@@ -85,7 +85,7 @@ fn nodes() -> &'static [(f64, f64)] {
                         hi = mid;
                     }
                 }
-                let u = lo + hi;
+                let u = lo + hi; // 2 × the midpoint: u = 2 Φ⁻¹(t)
                 (u, 2.0 * (-0.375 * u * u).exp())
             })
             .collect()
