@@ -79,29 +79,29 @@ pub struct AttendArgs {
     #[arg(long, value_enum, default_value = "jsonl")]
     pub format: FramesFormat,
     /// Posterior zone paths drawn (offline) for the uncertainty of glances and events.
-    #[arg(long, value_name = "N", default_value_t = 100)]
+    #[arg(long, value_name = "N", default_value_t = AttentionParams::default().samples)]
     pub samples: usize,
     /// Seed of the path sampling.
-    #[arg(long, value_name = "N", default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = AttentionParams::default().seed)]
     pub seed: u64,
     /// Stream mode: statistics frames per driver and phase before the running normalization
     /// is used.
     #[arg(long, value_name = "N", default_value_t = gazemap_study::stream::DEFAULT_WARMUP)]
     pub warmup: usize,
     /// Window of the per-window statistics of the summary, s.
-    #[arg(long, value_name = "S", default_value_t = 60.0)]
+    #[arg(long, value_name = "S", default_value_t = AttentionParams::default().window_s)]
     pub window_s: f64,
     /// Long distraction: shortest time away from the road, s.
-    #[arg(long, value_name = "S", default_value_t = 3.0)]
+    #[arg(long, value_name = "S", default_value_t = EventParams::default().long_distraction_s)]
     pub long_distraction_s: f64,
     /// Time sharing: the window, s.
-    #[arg(long, value_name = "S", default_value_t = 30.0)]
+    #[arg(long, value_name = "S", default_value_t = EventParams::default().sharing_window_s)]
     pub sharing_window_s: f64,
     /// Time sharing: the time away from the road within the window, s.
-    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    #[arg(long, value_name = "S", default_value_t = EventParams::default().sharing_total_s)]
     pub sharing_total_s: f64,
     /// AttenD buffer, s.
-    #[arg(long, value_name = "S", default_value_t = 2.0)]
+    #[arg(long, value_name = "S", default_value_t = EventParams::default().buffer_s)]
     pub buffer_s: f64,
 }
 
