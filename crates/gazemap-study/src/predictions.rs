@@ -42,10 +42,23 @@ pub struct FramePrediction {
     /// The map of the model's angle space to the driver-camera frame for this driver and phase
     /// (what the zone probabilities of `gazemap attend` integrate through).
     pub target_frame: TargetFrame,
-    /// With a calibrated model and the ellipse region: the predicted zone, the calibrated
-    /// covariance `[Σθθ, Σθφ, Σφφ]` (radians²) and the score threshold q of the level: the
-    /// region is `ΔᵀΣ⁻¹Δ ≤ q` (a rotated ellipse).
-    pub calibrated: Option<(crate::conformal::Zone, [f64; 3], f64)>,
+    /// With a calibrated model and the ellipse region: the zone, `Σ`, `q` and `c`.
+    pub calibrated: Option<CalibratedPrediction>,
+}
+
+/// A calibrated model's prediction of a frame (preset `calibrated`, ellipse regions): the
+/// region is `ΔᵀΣ⁻¹Δ ≤ q` (a rotated ellipse), the calibrated density `N(μ, cΣ)` (what the
+/// calibrated NLPD scores, the maps draw and the zone masses integrate).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibratedPrediction {
+    /// The predicted zone.
+    pub zone: crate::conformal::Zone,
+    /// `Σ = [Σθθ, Σθφ, Σφφ]`, radians² (model space).
+    pub covariance: [f64; 3],
+    /// The score threshold `q` of the prediction's level.
+    pub threshold: f64,
+    /// `c` (1 without conformal calibration).
+    pub density_scale: f64,
 }
 
 /// What a frame gave.
@@ -118,13 +131,15 @@ impl PredictedFrame {
                     "level": r.level,
                     "semi_axes_deg": [deg(r.half_theta), deg(r.half_phi)],
                 });
-                if let Some((zone, cov, q)) = &p.calibrated {
+                if let Some(c) = &p.calibrated {
                     let d2 = deg(1.0).powi(2);
+                    let cov = c.covariance;
                     region["shear"] = r.shear.into();
                     region["calibrated"] = json!({
-                        "zone": zone,
+                        "zone": c.zone,
                         "covariance_deg2": [cov[0] * d2, cov[1] * d2, cov[2] * d2],
-                        "threshold": q,
+                        "threshold": c.threshold,
+                        "density_scale": c.density_scale,
                     });
                 }
                 o.insert("region".into(), region);
@@ -180,6 +195,8 @@ pub struct CalibratedRegion {
     pub threshold: f64,
     /// The level p.
     pub level: f64,
+    /// `c` of the calibrated density `N(μ, cΣ)` (`None` in files written before the key).
+    pub density_scale: Option<f64>,
 }
 
 /// Parses line `line` (1-based, for messages) of a predictions file: a record, or
@@ -273,10 +290,17 @@ pub fn parse_prediction_line(text: &str, line: usize) -> Result<PredictionRecord
                     "`region.calibrated.covariance_deg2` is not positive definite".to_owned(),
                 ));
             }
+            let density_scale = match c.get("density_scale") {
+                None => None,
+                Some(s) => Some(s.as_f64().filter(|s| *s > 0.0 && s.is_finite()).ok_or_else(
+                    || err("`region.calibrated.density_scale` is not a positive number".to_owned()),
+                )?),
+            };
             Some(CalibratedRegion {
                 covariance,
                 threshold,
                 level,
+                density_scale,
             })
         }
     };
@@ -330,7 +354,10 @@ mod tests {
             .calibrated
             .unwrap();
         let r2 = 1f64.to_radians().powi(2);
-        assert_eq!((c.threshold, c.level), (1.7, 0.5));
+        assert_eq!((c.threshold, c.level, c.density_scale), (1.7, 0.5, None));
+        let scaled = calibrated.replace(r#""threshold":1.7"#, r#""threshold":1.7,"density_scale":1.25"#);
+        let s = parse_prediction_line(&scaled, 1).unwrap().calibrated.unwrap();
+        assert_eq!(s.density_scale, Some(1.25));
         for (got, want) in c.covariance.iter().zip([4.0, 1.2, 9.0]) {
             assert!((got - want * r2).abs() < 1e-18, "{got}");
         }

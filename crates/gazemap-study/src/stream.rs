@@ -40,7 +40,9 @@ use crate::normalize::{PoseStats, group_stats};
 use crate::pose_norm::{DEFAULT_WARMUP_S, PoseNormalization, road_stats};
 use crate::region::{GazeDistribution, RegionKind};
 
-pub use crate::predictions::{FramePrediction, Outcome, PredictedFrame, space_name};
+pub use crate::predictions::{
+    CalibratedPrediction, FramePrediction, Outcome, PredictedFrame, space_name,
+};
 
 /// How a stream is normalized (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -444,11 +446,17 @@ impl<'m> StreamPredictor<'m> {
         let (region, calibrated) = match calibration {
             Some(c) if self.options.region == RegionKind::Ellipse => {
                 let g = c.apply(stats, &input, d);
-                let q = g.threshold(self.options.level)?;
-                (
-                    g.region(self.options.level)?,
-                    Some((g.zone, g.covariance(), q)),
-                )
+                let calibrated = CalibratedPrediction {
+                    zone: g.zone,
+                    covariance: g.covariance(),
+                    threshold: g.threshold(self.options.level)?,
+                    density_scale: if c.options.conformal {
+                        g.calibration.density_scale
+                    } else {
+                        1.0
+                    },
+                };
+                (g.region(self.options.level)?, Some(calibrated))
             }
             _ => (d.region(self.options.region, self.options.level)?, None),
         };
