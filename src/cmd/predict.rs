@@ -374,7 +374,7 @@ fn with_attention(
 ) -> anyhow::Result<String> {
     let prediction = match &f.outcome {
         Outcome::Predicted(p) => Some(gazemap_attention::Prediction {
-            distribution: &p.distribution,
+            gaussian: gazemap_attention::AngleGaussian::of_prediction(p),
             frame: &p.target_frame,
             head_camera: nalgebra::Point3::from(p.pose.position_m),
         }),

@@ -198,7 +198,7 @@ fn main() {
         for f in &predicted[..take] {
             let prediction = match &f.outcome {
                 Outcome::Predicted(p) => Some(Prediction {
-                    distribution: &p.distribution,
+                    gaussian: gazemap_attention::AngleGaussian::of_prediction(p),
                     frame: &p.target_frame,
                     head_camera: Point3::from(p.pose.position_m),
                 }),

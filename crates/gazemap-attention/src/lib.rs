@@ -70,7 +70,7 @@ pub use events::{AttendBuffer, Event, EventKind, EventParams};
 pub use glances::{Glance, MIN_GLANCE_S, ZoneGlanceStats};
 pub use hmm::{CausalFilter, EmissionPrior, HmmParams, ZoneHmm};
 pub use running::{Prediction, RunningAttention, RunningFrame};
-pub use zones::{MassWorkspace, Zone, ZoneRoleName, ZoneSet};
+pub use zones::{AngleGaussian, MassWorkspace, Zone, ZoneRoleName, ZoneSet};
 
 use gazemap_formats::Phase;
 

@@ -6,22 +6,22 @@
 use std::collections::HashMap;
 
 use gazemap_formats::Phase;
-use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::Point3;
 use serde_json::{Map, Value, json};
 
 use crate::events::{AttendBuffer, Event, EventParams};
 use crate::hmm::{CausalFilter, ZoneHmm};
-use crate::zones::{MassWorkspace, ZoneSet};
+use crate::zones::{AngleGaussian, MassWorkspace, ZoneSet};
 use crate::{AttentionError, argmax};
 
 /// One prediction's inputs to the zone masses: the distribution in the model's angle space,
 /// the map of that space to the camera frame, and the head position (driver-camera frame, m).
 #[derive(Debug, Clone, Copy)]
 pub struct Prediction<'a> {
-    /// The predicted gaze distribution.
-    pub distribution: &'a GazeDistribution,
+    /// The predicted Gaussian of the angles ([`AngleGaussian::of_prediction`]: a calibrated
+    /// model's correlated angles).
+    pub gaussian: AngleGaussian,
     /// The model's angle space in the driver-camera frame.
     pub frame: &'a TargetFrame,
     /// The head position, m (apex of the marker cells).
@@ -128,13 +128,8 @@ impl<'z> RunningAttention<'z> {
         }
         let masses = prediction.map(|p| {
             let mut m = vec![0.0; self.zones.len()];
-            self.zones.masses(
-                p.distribution,
-                p.frame,
-                &p.head_camera,
-                &mut self.work,
-                &mut m,
-            );
+            self.zones
+                .masses_of(&p.gaussian, p.frame, &p.head_camera, &mut self.work, &mut m);
             m
         });
         // The frame's duration is not known yet: the previous interval (or 1/30 s), as
@@ -209,6 +204,7 @@ mod tests {
     use super::*;
     use crate::{AttentionParams, StreamAttention};
     use gazemap_formats::ZonesFile;
+    use gazemap_study::GazeDistribution;
     use std::path::Path;
 
     fn zones() -> ZoneSet {
@@ -246,7 +242,7 @@ mod tests {
                     sd_phi: 4f64.to_radians(),
                 };
                 let prediction = (i % 7 != 3).then_some(Prediction {
-                    distribution: &d,
+                    gaussian: AngleGaussian::independent(d),
                     frame: &frame,
                     head_camera: Point3::origin(),
                 });

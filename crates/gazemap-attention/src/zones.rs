@@ -39,6 +39,43 @@ mod quadrature;
 
 pub use columns::MassWorkspace;
 
+/// The Gaussian of model angles whose zone masses are taken: `θ ~ N(μθ, σθ²)`,
+/// `φ ~ N(μφ, σφ²)` (the mean and marginal σ of `dist`) with correlation `rho` of θ and φ
+/// (0: the model's independent angles).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleGaussian {
+    /// Mean and marginal standard deviations (model space, radians).
+    pub dist: gazemap_study::GazeDistribution,
+    /// Correlation of θ and φ, in (−1, 1).
+    pub rho: f64,
+}
+
+impl AngleGaussian {
+    /// Independent angles: the model's own prediction.
+    pub fn independent(dist: gazemap_study::GazeDistribution) -> Self {
+        Self { dist, rho: 0.0 }
+    }
+
+    /// A frame's predictive Gaussian: a calibrated model's `N(μ, cΣ)` (preset `calibrated`:
+    /// correlated angles, the zone's density scale `c`), or the model's independent angles.
+    pub fn of_prediction(p: &gazemap_study::stream::FramePrediction) -> Self {
+        match &p.calibrated {
+            Some(c) => {
+                let [s_tt, s_tp, s_pp] = c.covariance;
+                Self {
+                    dist: gazemap_study::GazeDistribution {
+                        sd_theta: (c.density_scale * s_tt).sqrt(),
+                        sd_phi: (c.density_scale * s_pp).sqrt(),
+                        ..p.distribution
+                    },
+                    rho: (s_tp / (s_tt * s_pp).sqrt()).clamp(-0.999, 0.999),
+                }
+            }
+            None => Self::independent(p.distribution),
+        }
+    }
+}
+
 /// Default angular cut-off of a marker's cell, degrees: beyond it a direction is "elsewhere".
 /// An assumption: about the half-spacing of the windshield markers plus the model's typical
 /// error, so that the cells of neighbouring markers touch (docs/attention.md).
@@ -390,7 +427,8 @@ impl ZoneSet {
             Outcome::Predicted(p) => {
                 let mut m = vec![0.0; self.len()];
                 let head = Point3::from(p.pose.position_m);
-                self.masses(&p.distribution, &p.target_frame, &head, work, &mut m);
+                let g = AngleGaussian::of_prediction(p);
+                self.masses_of(&g, &p.target_frame, &head, work, &mut m);
                 Some(m)
             }
             _ => None,

@@ -325,3 +325,118 @@ fn bad_zone_sets_say_what_is_wrong() {
         AttentionError::MarkersNeeded { .. }
     ));
 }
+
+/// Correlated angles (a calibrated model's rotated ellipse, `AngleGaussian`): the column
+/// method against the reference grid, both against sampling, on Gaussians straddling zones with
+/// ρ from −0.8 to 0.8 in the camera and Eq. 1 frames; ρ = 0 is the independent method exactly.
+#[test]
+fn correlated_masses_agree_with_the_grid_and_with_sampling() {
+    use gazemap_attention::AngleGaussian;
+    let m = markers();
+    let zones = ZoneSet::from_markers(&m).unwrap();
+    let head = Point3::new(0.0, 0.05, 0.75);
+    let mut units = Vec::new();
+    zones.marker_directions(&head, &mut units);
+    let mut work = MassWorkspace::default();
+    let (mut fast, mut slow, mut plain) = (
+        vec![0.0; zones.len()],
+        vec![0.0; zones.len()],
+        vec![0.0; zones.len()],
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let s = Vector3::new(0.02, 0.015, 0.03);
+    let n = 400_000;
+    for (k, (a, b)) in [(14, 1), (20, 19), (16, 4), (19, 7)]
+        .into_iter()
+        .enumerate()
+    {
+        let frame = if k % 2 == 0 {
+            TargetFrame::Camera
+        } else {
+            TargetFrame::Scaled(s)
+        };
+        let angles = |id: u32| {
+            let d = (m.get(id).unwrap().position_m - head).normalize();
+            let d = match &frame {
+                TargetFrame::Scaled(s) => d.component_div(s),
+                _ => d,
+            };
+            GazeAngles::from_direction(&d).unwrap()
+        };
+        let (ga, gb) = (angles(a), angles(b));
+        let dist = GazeDistribution {
+            theta: 0.5 * (ga.theta + gb.theta),
+            phi: 0.5 * (ga.phi + gb.phi),
+            sd_theta: 0.35 * (ga.theta - gb.theta).abs() + 0.03,
+            sd_phi: 0.35 * (ga.phi - gb.phi).abs() + 0.03,
+        };
+        zones.masses(&dist, &frame, &head, &mut work, &mut plain);
+        zones.masses_of(
+            &AngleGaussian::independent(dist),
+            &frame,
+            &head,
+            &mut work,
+            &mut fast,
+        );
+        assert_eq!(plain, fast, "ρ = 0 is the independent method");
+        for rho in [-0.8, 0.5, 0.8] {
+            let g = AngleGaussian { dist, rho };
+            zones.masses_of(&g, &frame, &head, &mut work, &mut fast);
+            zones.masses_reference_of(&g, &frame, &head, &mut work, &mut slow);
+            let sum: f64 = fast.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-12, "sum {sum}");
+            let nt = Normal::new(0.0, 1.0).unwrap();
+            let mut counts = vec![0usize; zones.len()];
+            let c = (1.0 - rho * rho).sqrt();
+            for _ in 0..n {
+                let (u, v) = (nt.sample(&mut rng), nt.sample(&mut rng));
+                let t = dist.theta + dist.sd_theta * u;
+                let p = dist.phi + dist.sd_phi * (rho * u + c * v);
+                counts[zones.classify_model_angles(t, p, &frame, &units)] += 1;
+            }
+            let mut mixed = 0;
+            for z in 0..zones.len() {
+                let mc = counts[z] as f64 / n as f64;
+                // 4e5 samples: SE ≤ 7.9e-4; 3.2e-3 is four of them.
+                assert!(
+                    (fast[z] - mc).abs() < 3.2e-3 && (fast[z] - slow[z]).abs() < 3e-3,
+                    "ρ {rho}, {dist:?}, zone {}: columns {}, grid {}, sampling {mc}",
+                    zones.zones()[z].name,
+                    fast[z],
+                    slow[z]
+                );
+                if mc > 0.01 {
+                    mixed += 1;
+                }
+            }
+            assert!(
+                mixed >= 2,
+                "ρ {rho}: the case should straddle zones: {fast:?}"
+            );
+        }
+        // The correlation moves mass: ρ = ±0.8 give different masses.
+        zones.masses_of(
+            &AngleGaussian { dist, rho: 0.8 },
+            &frame,
+            &head,
+            &mut work,
+            &mut fast,
+        );
+        zones.masses_of(
+            &AngleGaussian { dist, rho: -0.8 },
+            &frame,
+            &head,
+            &mut work,
+            &mut slow,
+        );
+        let moved = fast
+            .iter()
+            .zip(&slow)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            moved > 0.02,
+            "{a}-{b}: the correlation changes nothing ({moved})"
+        );
+    }
+}

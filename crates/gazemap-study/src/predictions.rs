@@ -292,9 +292,14 @@ pub fn parse_prediction_line(text: &str, line: usize) -> Result<PredictionRecord
             }
             let density_scale = match c.get("density_scale") {
                 None => None,
-                Some(s) => Some(s.as_f64().filter(|s| *s > 0.0 && s.is_finite()).ok_or_else(
-                    || err("`region.calibrated.density_scale` is not a positive number".to_owned()),
-                )?),
+                Some(s) => Some(
+                    s.as_f64()
+                        .filter(|s| *s > 0.0 && s.is_finite())
+                        .ok_or_else(|| {
+                            err("`region.calibrated.density_scale` is not a positive number"
+                                .to_owned())
+                        })?,
+                ),
             };
             Some(CalibratedRegion {
                 covariance,
@@ -355,8 +360,14 @@ mod tests {
             .unwrap();
         let r2 = 1f64.to_radians().powi(2);
         assert_eq!((c.threshold, c.level, c.density_scale), (1.7, 0.5, None));
-        let scaled = calibrated.replace(r#""threshold":1.7"#, r#""threshold":1.7,"density_scale":1.25"#);
-        let s = parse_prediction_line(&scaled, 1).unwrap().calibrated.unwrap();
+        let scaled = calibrated.replace(
+            r#""threshold":1.7"#,
+            r#""threshold":1.7,"density_scale":1.25"#,
+        );
+        let s = parse_prediction_line(&scaled, 1)
+            .unwrap()
+            .calibrated
+            .unwrap();
         assert_eq!(s.density_scale, Some(1.25));
         for (got, want) in c.covariance.iter().zip([4.0, 1.2, 9.0]) {
             assert!((got - want * r2).abs() < 1e-18, "{got}");

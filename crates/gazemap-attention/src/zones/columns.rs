@@ -33,7 +33,7 @@ use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
 use super::quadrature::GridWorkspace;
-use super::{ZoneSet, to_camera};
+use super::{AngleGaussian, ZoneSet, to_camera};
 
 /// Half-width of a column's window, in σφ (Φ(−6) ≈ 1e-9 goes to the end zones).
 const WINDOW: f64 = 6.0;
@@ -113,6 +113,9 @@ pub(crate) fn normal_cdf(x: f64) -> f64 {
 struct Columns<'a> {
     zones: &'a ZoneSet,
     d: GazeDistribution,
+    /// Correlation of θ and φ: a column's φ is `N(μφ + ρσφu, σφ²(1 − ρ²))` (the window then
+    /// moves with the column).
+    rho: f64,
     /// Marker vectors in model space.
     model: &'a [Vector3<f64>],
     /// σ of the Eq. 1 scaling, if any.
@@ -198,8 +201,25 @@ impl Columns<'_> {
                 .iter()
                 .map(|w| [(-st * w.x - ct * w.z) * r1, w.y * r2]),
         );
+        // φ given θ, and the window around it.
+        let (mean, sd) = if self.rho == 0.0 {
+            (d.phi, d.sd_phi)
+        } else {
+            (
+                d.phi + self.rho * d.sd_phi * u,
+                d.sd_phi * (1.0 - self.rho * self.rho).sqrt(),
+            )
+        };
+        let window = if self.rho == 0.0 {
+            self.window
+        } else {
+            (
+                (mean - WINDOW * sd).sin_cos(),
+                (mean + WINDOW * sd).sin_cos(),
+            )
+        };
         // The window's ends in f-space, and pseudo-angles counted from its start.
-        let ((ss, cs), (se, ce)) = self.window;
+        let ((ss, cs), (se, ce)) = window;
         let fs = [k1 * cs, k2 * ss];
         let fe = [k1 * ce, k2 * se];
         let rel =
@@ -220,9 +240,9 @@ impl Columns<'_> {
             zone: usize::MAX,
             cdf: 0.0,
             out,
-            phi_start: d.phi - WINDOW * d.sd_phi,
-            mean: d.phi,
-            sd: d.sd_phi,
+            phi_start: mean - WINDOW * sd,
+            mean,
+            sd,
             k: (k1, k2),
         };
         let (mut p_at, mut f_at) = (0.0, fs);
@@ -311,11 +331,31 @@ impl ZoneSet {
         work: &mut MassWorkspace,
         out: &mut [f64],
     ) {
+        self.masses_of(
+            &AngleGaussian::independent(*d),
+            frame,
+            head_camera,
+            work,
+            out,
+        );
+    }
+
+    /// [`ZoneSet::masses`] of a Gaussian of correlated angles (a calibrated prediction:
+    /// [`AngleGaussian::of_prediction`]); with `rho = 0` exactly [`ZoneSet::masses`].
+    pub fn masses_of(
+        &self,
+        g: &AngleGaussian,
+        frame: &TargetFrame,
+        head_camera: &Point3<f64>,
+        work: &mut MassWorkspace,
+        out: &mut [f64],
+    ) {
+        let d = &g.dist;
         if !self.polygons.is_empty()
             || self.marker_positions.is_empty()
             || WINDOW * d.sd_phi >= 0.95 * PI
         {
-            self.masses_reference(d, frame, head_camera, work, out);
+            self.masses_reference_of(g, frame, head_camera, work, out);
             return;
         }
         out.iter_mut().for_each(|v| *v = 0.0);
@@ -333,7 +373,14 @@ impl ZoneSet {
             // x ↦ Sx/|Sx| on unit vectors: |(I − ŷŷᵀ) S t| / |Sx| ≤ s_max / s_min.
             TargetFrame::Scaled(s) => s.abs().max() / s.abs().min(),
         };
-        if !work.exhaustive && centre.margin > lipschitz * DISK * d.sd_theta.max(d.sd_phi) {
+        // The largest principal σ: at most max(σθ, σφ) for independent angles, √(σθ² + σφ²)
+        // (the trace's root) otherwise.
+        let sd_max = if g.rho == 0.0 {
+            d.sd_theta.max(d.sd_phi)
+        } else {
+            d.sd_theta.hypot(d.sd_phi)
+        };
+        if !work.exhaustive && centre.margin > lipschitz * DISK * sd_max {
             out[centre.zone] = 1.0;
             return;
         }
@@ -357,6 +404,7 @@ impl ZoneSet {
         let c = Columns {
             zones: self,
             d: *d,
+            rho: g.rho,
             model,
             scale,
             beyond: self.elsewhere.unwrap_or(self.road),
@@ -406,8 +454,26 @@ impl ZoneSet {
         work: &mut MassWorkspace,
         out: &mut [f64],
     ) {
+        self.masses_reference_of(
+            &AngleGaussian::independent(*d),
+            frame,
+            head_camera,
+            work,
+            out,
+        );
+    }
+
+    /// [`ZoneSet::masses_reference`] of a Gaussian of correlated angles.
+    pub fn masses_reference_of(
+        &self,
+        g: &AngleGaussian,
+        frame: &TargetFrame,
+        head_camera: &Point3<f64>,
+        work: &mut MassWorkspace,
+        out: &mut [f64],
+    ) {
         let grid = work.grid.get_or_insert_with(Box::default);
-        self.masses_grid(d, frame, head_camera, grid, out);
+        self.masses_grid(g, frame, head_camera, grid, out);
     }
 }
 

@@ -18,13 +18,13 @@ use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
-use super::{Classified, ZoneSet, to_camera};
+use super::{AngleGaussian, Classified, ZoneSet, to_camera};
 
 impl ZoneSet {
     /// The zone masses by the adaptive grid (see the module's paragraph).
     pub(super) fn masses_grid(
         &self,
-        d: &GazeDistribution,
+        d: &AngleGaussian,
         frame: &TargetFrame,
         head_camera: &Point3<f64>,
         work: &mut GridWorkspace,
@@ -127,6 +127,8 @@ pub(super) struct GridWorkspace {
     near_units: Vec<Vector3<f64>>,
     near_zones: Vec<usize>,
     dist: GazeDistribution,
+    /// Correlation of θ and φ: `φ = μφ + σφ(ρu + √(1 − ρ²)v)` for the grid's `(u, v)`.
+    rho: f64,
     frame: TargetFrame,
 }
 
@@ -158,6 +160,7 @@ impl Default for GridWorkspace {
                 sd_theta: 1.0,
                 sd_phi: 1.0,
             },
+            rho: 0.0,
             frame: TargetFrame::Camera,
         }
     }
@@ -167,10 +170,12 @@ impl GridWorkspace {
     fn begin(
         &mut self,
         zones: &ZoneSet,
-        d: &GazeDistribution,
+        g: &AngleGaussian,
         frame: &TargetFrame,
         head: &Point3<f64>,
     ) {
+        let d = &g.dist;
+        let (rho, rho_c) = (g.rho, (1.0 - g.rho * g.rho).sqrt());
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
             self.stamp.iter_mut().for_each(|s| *s = 0);
@@ -179,6 +184,7 @@ impl GridWorkspace {
             self.generation = 1;
         }
         self.dist = *d;
+        self.rho = g.rho;
         self.frame = *frame;
         let mut units = std::mem::take(&mut self.units);
         zones.marker_directions(head, &mut units);
@@ -186,7 +192,7 @@ impl GridWorkspace {
         // corners and edge midpoints, with a margin).
         let dir = |u: f64, v: f64| {
             let (st, ct) = (d.theta + d.sd_theta * u).sin_cos();
-            let (sp, cp) = (d.phi + d.sd_phi * v).sin_cos();
+            let (sp, cp) = (d.phi + d.sd_phi * (rho * u + rho_c * v)).sin_cos();
             to_camera(frame, -cp * st, sp, -cp * ct)
         };
         let d0 = dir(0.0, 0.0);
@@ -217,12 +223,17 @@ impl GridWorkspace {
             self.theta_sc[a] = (self.dist.theta + self.dist.sd_theta * grid_u(a)).sin_cos();
             self.theta_stamp[a] = self.generation;
         }
-        if self.phi_stamp[b] != self.generation {
-            self.phi_sc[b] = (self.dist.phi + self.dist.sd_phi * grid_u(b)).sin_cos();
-            self.phi_stamp[b] = self.generation;
-        }
+        let (sp, cp) = if self.rho == 0.0 {
+            if self.phi_stamp[b] != self.generation {
+                self.phi_sc[b] = (self.dist.phi + self.dist.sd_phi * grid_u(b)).sin_cos();
+                self.phi_stamp[b] = self.generation;
+            }
+            self.phi_sc[b]
+        } else {
+            let v = self.rho * grid_u(a) + (1.0 - self.rho * self.rho).sqrt() * grid_u(b);
+            (self.dist.phi + self.dist.sd_phi * v).sin_cos()
+        };
         let (st, ct) = self.theta_sc[a];
-        let (sp, cp) = self.phi_sc[b];
         let d = to_camera(&self.frame, -cp * st, sp, -cp * ct);
         let c = if zones.polygons.is_empty() {
             zones.classify_with_margin(&d, &self.near_units, &self.near_zones)
