@@ -42,14 +42,20 @@ fn default_zones_merge_the_marker_groups() {
     assert!((prior - 1.0).abs() < 1e-12);
 }
 
-#[test]
-fn zone_masses_sum_to_one_and_match_sampling() {
+/// The study car's markers and default zones, a head position of the simulated drivers
+/// (driver-camera frame, metres) and the marker directions seen from it.
+fn study_zones() -> (MarkerSet, ZoneSet, Point3<f64>, Vec<Vector3<f64>>) {
     let m = markers();
     let zones = ZoneSet::from_markers(&m).unwrap();
-    // A head position of the simulated drivers (driver-camera frame, metres).
     let head = Point3::new(0.0, 0.05, 0.75);
     let mut units = Vec::new();
     zones.marker_directions(&head, &mut units);
+    (m, zones, head, units)
+}
+
+#[test]
+fn zone_masses_sum_to_one_and_match_sampling() {
+    let (m, zones, head, units) = study_zones();
     let mut work = MassWorkspace::default();
     let mut out = vec![0.0; zones.len()];
     // Distributions centred between two markers of different zones, as seen from the head,
@@ -332,11 +338,7 @@ fn bad_zone_sets_say_what_is_wrong() {
 #[test]
 fn correlated_masses_agree_with_the_grid_and_with_sampling() {
     use gazemap_attention::AngleGaussian;
-    let m = markers();
-    let zones = ZoneSet::from_markers(&m).unwrap();
-    let head = Point3::new(0.0, 0.05, 0.75);
-    let mut units = Vec::new();
-    zones.marker_directions(&head, &mut units);
+    let (m, zones, head, units) = study_zones();
     let mut work = MassWorkspace::default();
     let (mut fast, mut slow, mut plain) = (
         vec![0.0; zones.len()],

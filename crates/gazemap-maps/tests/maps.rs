@@ -171,6 +171,27 @@ fn triangle(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64 {
     2.0 * num.atan2(den)
 }
 
+/// `∬ f_C dΩ` of C on a 1200² grid of camera angles within 1.2 rad (θ) and 0.9 rad (φ) of the
+/// mean direction (the mass is concentrated there).
+fn integral_around_mean(density: &DirectionDensity) -> f64 {
+    let mean = gazemap_geometry::GazeAngles::from_direction(&density.mean_direction()).unwrap();
+    let n = 1200;
+    let (half_t, half_p) = (1.2, 0.9);
+    let mut total = 0.0;
+    for a in 0..n {
+        let phi = (mean.phi - half_p + 2.0 * half_p * (a as f64 + 0.5) / n as f64)
+            .clamp(-PI / 2.0, PI / 2.0);
+        for b in 0..n {
+            let theta = mean.theta - half_t + 2.0 * half_t * (b as f64 + 0.5) / n as f64;
+            let d = gazemap_geometry::GazeAngles::new(theta, phi)
+                .to_direction()
+                .into_inner();
+            total += density.per_steradian(&d).0 * phi.cos();
+        }
+    }
+    total * (2.0 * half_t / n as f64) * (2.0 * half_p / n as f64)
+}
+
 #[test]
 fn the_density_integrates_to_one_over_the_sphere_in_every_model_space() {
     // ∬ f_C cos φ dθ dφ over C's sphere = the Gaussian's mass (1 up to the tail beyond
@@ -192,22 +213,7 @@ fn the_density_integrates_to_one_over_the_sphere_in_every_model_space() {
             frame,
         );
         // Integrate in C on a grid around the mean direction (the mass is concentrated).
-        let mean = gazemap_geometry::GazeAngles::from_direction(&density.mean_direction()).unwrap();
-        let n = 1200;
-        let (half_t, half_p) = (1.2, 0.9);
-        let mut total = 0.0;
-        for a in 0..n {
-            let phi = (mean.phi - half_p + 2.0 * half_p * (a as f64 + 0.5) / n as f64)
-                .clamp(-PI / 2.0, PI / 2.0);
-            for b in 0..n {
-                let theta = mean.theta - half_t + 2.0 * half_t * (b as f64 + 0.5) / n as f64;
-                let d = gazemap_geometry::GazeAngles::new(theta, phi)
-                    .to_direction()
-                    .into_inner();
-                total += density.per_steradian(&d).0 * phi.cos();
-            }
-        }
-        total *= (2.0 * half_t / n as f64) * (2.0 * half_p / n as f64);
+        let total = integral_around_mean(&density);
         assert!((total - 1.0).abs() < 2e-3, "{frame:?}: ∫ f dΩ = {total}");
     }
 }
@@ -221,22 +227,7 @@ fn a_correlated_density_integrates_to_one_and_its_region_holds_its_mass() {
     let cov = [0.15f64 * 0.15, 0.8 * 0.15 * 0.1, 0.1 * 0.1];
     for frame in [TargetFrame::Camera, eq1_frame()] {
         let density = DirectionDensity::with_covariance(0.3, 0.2, cov, frame).unwrap();
-        let mean = gazemap_geometry::GazeAngles::from_direction(&density.mean_direction()).unwrap();
-        let n = 1200;
-        let (half_t, half_p) = (1.2, 0.9);
-        let mut total = 0.0;
-        for a in 0..n {
-            let phi = (mean.phi - half_p + 2.0 * half_p * (a as f64 + 0.5) / n as f64)
-                .clamp(-PI / 2.0, PI / 2.0);
-            for b in 0..n {
-                let theta = mean.theta - half_t + 2.0 * half_t * (b as f64 + 0.5) / n as f64;
-                let d = gazemap_geometry::GazeAngles::new(theta, phi)
-                    .to_direction()
-                    .into_inner();
-                total += density.per_steradian(&d).0 * phi.cos();
-            }
-        }
-        total *= (2.0 * half_t / n as f64) * (2.0 * half_p / n as f64);
+        let total = integral_around_mean(&density);
         assert!((total - 1.0).abs() < 2e-3, "{frame:?}: ∫ f dΩ = {total}");
     }
     let density = DirectionDensity::with_covariance(0.3, 0.2, cov, TargetFrame::Camera).unwrap();
