@@ -3,13 +3,17 @@
 //! error of
 //!
 //! - random head poses (no frame-to-frame continuity, so no tracking): the whole frame at full
-//!   resolution (the former search), and the coarse search (quad decimation 2 with edge
-//!   refinement, then full resolution in the region around what it found), on one worker and
-//!   with frames in parallel on every core ([`process_in_segments`]);
-//! - a continuous head-turn sequence with region-of-interest tracking, on one worker and on
-//!   every core.
+//!   resolution with the C library's own contrast threshold (the former search) and with the
+//!   pipeline's threshold from the frame's noise (the default), on one worker and with frames
+//!   in parallel on every core ([`process_in_segments`]); and the coarse search (quad
+//!   decimation 2 with edge refinement, then full resolution in the region around what it
+//!   found);
+//! - a continuous head-turn sequence with region-of-interest tracking, former and default, on
+//!   one worker and on every core.
 //!
-//! Each configuration runs on the same frames in one process, so machine load weighs on all.
+//! Each configuration runs on the same frames in one process, so machine load weighs on all;
+//! the CPU time per frame (user + system of the process, from `/proc/self/stat`) is printed
+//! beside the wall time, since on a shared machine the wall time is decided by the load.
 //!
 //! `cargo run --release -p gazemap-vision --example bench_throughput -- [FRAMES]` (default 120
 //! per sequence).
@@ -38,7 +42,27 @@ struct Run {
     name: String,
     workers: usize,
     seconds: f64,
+    cpu_seconds: f64,
     results: Vec<FrameResult>,
+}
+
+/// CPU time (user + system) of this process so far, seconds, from `/proc/self/stat` (fields 14
+/// and 15, in clock ticks of 1/100 s on Linux); 0 where that file does not exist.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // The command name (field 2) is in parentheses and may hold spaces: split after it.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|f| f.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    // After the command name, field 3 (state) is index 0, so utime (14) is 11 and stime 12.
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 fn main() {
@@ -103,7 +127,15 @@ fn main() {
         started.elapsed().as_secs_f64()
     );
 
-    let make = |tracking: bool, coarse: f32| {
+    // One search: tracking on/off, the coarse decimation, the noise contrast (0: the C
+    // library's own contrast threshold, the former search).
+    #[derive(Clone, Copy)]
+    struct Config {
+        tracking: bool,
+        coarse: f32,
+        noise_contrast: f64,
+    }
+    let make = |c: Config| {
         let model = model.clone();
         move || {
             HeadPosePipeline::new(
@@ -113,117 +145,107 @@ fn main() {
                 TagPoseParams::default(),
                 FusionParams::default(),
                 TrackingParams {
-                    enabled: tracking,
-                    coarse_decimate: coarse,
+                    enabled: c.tracking,
+                    coarse_decimate: c.coarse,
+                    noise_contrast: c.noise_contrast,
                     ..TrackingParams::default()
                 },
             )
         }
     };
-    let run = |name: &str, images: &[GrayImage], workers: usize, tracking: bool, coarse: f32| {
+    let run = |name: &str, images: &[GrayImage], workers: usize, c: Config| {
         let queued = images.iter().enumerate().map(|(k, image)| QueuedFrame {
             index: k as u64,
             name: format!("frame {k}"),
             input: FrameInput::Image(Ok(image.clone())),
         });
         let mut results = Vec::with_capacity(images.len());
-        let segment = if tracking {
+        let segment = if c.tracking {
             images.len().div_ceil(workers)
         } else {
             8
         };
-        let started = Instant::now();
-        process_in_segments(
-            queued,
-            workers,
-            segment,
-            make(tracking, coarse),
-            |(_, _, r)| results.push(r.unwrap()),
-        )
+        let (started, cpu) = (Instant::now(), cpu_seconds());
+        process_in_segments(queued, workers, segment, make(c), |(_, _, r)| {
+            results.push(r.unwrap())
+        })
         .unwrap();
         Run {
             name: name.to_owned(),
             workers,
             seconds: started.elapsed().as_secs_f64(),
+            cpu_seconds: cpu_seconds() - cpu,
             results,
         }
     };
-    let runs = [
+    let former = TrackingParams {
+        noise_contrast: 0.0,
+        ..TrackingParams::default()
+    };
+    let default = TrackingParams::default();
+    let whole = |t: &TrackingParams| Config {
+        tracking: false,
+        coarse: 1.0,
+        noise_contrast: t.noise_contrast,
+    };
+    let coarse = Config {
+        coarse: 2.0,
+        ..whole(&default)
+    };
+    let tracked = |t: &TrackingParams| Config {
+        tracking: true,
+        ..whole(t)
+    };
+    let random_runs = [
         (
-            run(
-                "random poses, whole frame at full resolution",
-                &random_images,
-                1,
-                false,
-                1.0,
-            ),
-            &random,
+            "random poses, whole frame, upstream contrast threshold (former)",
+            1,
+            whole(&former),
         ),
         (
-            run(
-                "random poses, coarse (decimate 2 + refine) then region",
-                &random_images,
-                1,
-                false,
-                2.0,
-            ),
-            &random,
+            "random poses, whole frame, contrast from noise (default)",
+            1,
+            whole(&default),
         ),
         (
-            run(
-                "random poses, whole frame at full resolution",
-                &random_images,
-                cores,
-                false,
-                1.0,
-            ),
-            &random,
+            "random poses, whole frame, contrast from noise (default)",
+            cores,
+            whole(&default),
         ),
         (
-            run(
-                "random poses, coarse (decimate 2 + refine) then region",
-                &random_images,
-                cores,
-                false,
-                2.0,
-            ),
-            &random,
-        ),
-        (
-            run(
-                "continuous, ROI tracking, full-resolution fallback",
-                &continuous_images,
-                1,
-                true,
-                1.0,
-            ),
-            &continuous,
-        ),
-        (
-            run(
-                "continuous, ROI tracking, coarse fallback",
-                &continuous_images,
-                1,
-                true,
-                2.0,
-            ),
-            &continuous,
-        ),
-        (
-            run(
-                "continuous, ROI tracking, coarse fallback",
-                &continuous_images,
-                cores,
-                true,
-                2.0,
-            ),
-            &continuous,
+            "random poses, coarse (decimate 2 + refine) then region, contrast from noise",
+            cores,
+            coarse,
         ),
     ];
+    let continuous_runs = [
+        (
+            "continuous, ROI tracking, upstream contrast threshold (former)",
+            1,
+            tracked(&former),
+        ),
+        (
+            "continuous, ROI tracking, contrast from noise (default)",
+            1,
+            tracked(&default),
+        ),
+        (
+            "continuous, ROI tracking, contrast from noise (default)",
+            cores,
+            tracked(&default),
+        ),
+    ];
+    let mut runs = Vec::new();
+    for (name, workers, c) in random_runs {
+        runs.push((run(name, &random_images, workers, c), &random));
+    }
+    for (name, workers, c) in continuous_runs {
+        runs.push((run(name, &continuous_images, workers, c), &continuous));
+    }
     println!(
-        "| run (1280×720, {frames} frames) | workers | ms/frame (wall) | frames/s | median rot err | p95 rot err | median pos err | frames with a pose | recall (tags) |"
+        "| run (1280×720, {frames} frames) | workers | ms/frame (wall) | frames/s | CPU ms/frame | median rot err | p95 rot err | median pos err | frames with a pose | recall (tags) |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for (r, truths) in &runs {
         let (mut rot, mut pos, mut tags) = (Vec::new(), Vec::new(), 0usize);
         for (result, truth) in r.results.iter().zip(truths.iter()) {
@@ -245,10 +267,11 @@ fn main() {
         };
         let ms = 1000.0 * r.seconds / frames as f64;
         println!(
-            "| {} | {} | {ms:.2} | {:.1} | {:.3}° | {:.3}° | {:.2} mm | {} | {tags} |",
+            "| {} | {} | {ms:.2} | {:.1} | {:.1} | {:.3}° | {:.3}° | {:.2} mm | {} | {tags} |",
             r.name,
             r.workers,
             1000.0 / ms,
+            1000.0 * r.cpu_seconds / frames as f64,
             pct(&rot, 0.5),
             pct(&rot, 0.95),
             pct(&pos, 0.5),

@@ -129,6 +129,14 @@ pub trait TagDetector {
         let _ = decimate;
         self.detect_in(image, region)
     }
+
+    /// Raises the minimum local contrast (gray levels) that the quad search segments to
+    /// `gray_levels` for the following calls, or lowers it back to no less than the
+    /// detector's own setting (the pipeline sets it above each frame's noise). The default
+    /// ignores it.
+    fn set_min_contrast(&mut self, gray_levels: u8) {
+        let _ = gray_levels;
+    }
 }
 
 /// Settings of the AprilTag detector.
@@ -142,10 +150,13 @@ pub trait TagDetector {
 /// | `decode_sharpening` | `0.25` | ≥ 0 | sharpening of the sampled bits; helps small tags |
 /// | `threads` | `1` | 1–64 | threads the C library uses inside one detection |
 /// | `min_decision_margin` | `0.0` | ≥ 0 | drop detections whose decision margin is lower (0 keeps all) |
+/// | `min_white_black_diff` | `5` | 0–255 | the C library's `qtp.min_white_black_diff`: a 4×4 tile whose 3×3-tile neighbourhood spans fewer gray levels is left out of the segmentation. At the upstream 5, sensor noise of σ ≈ 2 gray levels alone spans more, so every flat area is segmented into noise blobs that the quad fit then rejects one by one (most of the time of a whole-frame search); a printed tag's black–white step is far larger |
+/// | `min_cluster_pixels` | `5` | ≥ 1 | the C library's `qtp.min_cluster_pixels`: boundary clusters with fewer points (in the segmentation image, i.e. after decimation) are not fitted as quads; a tag of side `s` segmentation pixels gives a cluster of about `8s` points ([`DetectorParams::min_cluster_pixels_for_side`]) |
 ///
 /// The defaults are the settings of the upstream AprilTag regression test
 /// ([`DetectorParams::upstream_test`]): `max_hamming 2, decimate 1, blur 0, refine_edges false,
-/// sharpening 0.25, threads 1`.
+/// sharpening 0.25, threads 1`, and the C library's own quad thresholds (`min_white_black_diff
+/// 5, min_cluster_pixels 5`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorParams {
     /// Maximum corrected bits (see the table).
@@ -162,6 +173,10 @@ pub struct DetectorParams {
     pub threads: u32,
     /// Minimum decision margin kept.
     pub min_decision_margin: f64,
+    /// Minimum local contrast segmented, gray levels.
+    pub min_white_black_diff: u8,
+    /// Minimum boundary points of a quad candidate, segmentation pixels.
+    pub min_cluster_pixels: u32,
 }
 
 impl Default for DetectorParams {
@@ -174,6 +189,8 @@ impl Default for DetectorParams {
             decode_sharpening: 0.25,
             threads: 1,
             min_decision_margin: 0.0,
+            min_white_black_diff: 5,
+            min_cluster_pixels: 5,
         }
     }
 }
@@ -189,6 +206,22 @@ impl DetectorParams {
             decode_sharpening: 0.25,
             threads: 1,
             min_decision_margin: 0.0,
+            min_white_black_diff: 5,
+            min_cluster_pixels: 5,
+        }
+    }
+
+    /// The `min_cluster_pixels` that keeps every tag whose side is at least `side_px` pixels of
+    /// the full-resolution image at quad decimation `decimate`: half the ≈ 8 boundary points
+    /// per side pixel that the C library's clustering gathers around a tag (two per boundary
+    /// pixel, on both sides of the black border's outer edge), so foreshortening to half the
+    /// side along one axis still passes. At least the upstream 5.
+    pub fn min_cluster_pixels_for_side(side_px: f64, decimate: f32) -> u32 {
+        let side = side_px / f64::from(decimate.max(1.0));
+        if side.is_finite() {
+            ((4.0 * side).floor() as u32).max(5)
+        } else {
+            5
         }
     }
 
@@ -225,6 +258,9 @@ impl DetectorParams {
                 "must be finite and ≥ 0",
             );
         }
+        if self.min_cluster_pixels == 0 {
+            return invalid("min_cluster_pixels", "0".into(), "must be at least 1");
+        }
         if !(1..=64).contains(&self.threads) {
             return invalid("threads", self.threads.to_string(), "must be 1..=64");
         }
@@ -249,6 +285,8 @@ pub struct AprilTagDetector {
     detector: Detector,
     params: DetectorParams,
     buffer: Option<Image>,
+    /// The `min_white_black_diff` in effect (≥ the params'; see [`TagDetector::set_min_contrast`]).
+    contrast: u8,
 }
 
 impl std::fmt::Debug for AprilTagDetector {
@@ -278,18 +316,26 @@ impl AprilTagDetector {
         detector.set_sigma(params.blur_sigma);
         detector.set_refine_edges(params.refine_edges);
         detector.set_shapening(params.decode_sharpening);
+        detector.set_thresholds(quad_thresholds(&params));
         // `threads` ≤ 64 was checked.
         detector.set_thread_number(params.threads as u8);
         Ok(Self {
             detector,
             params,
             buffer: None,
+            contrast: params.min_white_black_diff,
         })
     }
 
     /// The settings.
     pub fn params(&self) -> &DetectorParams {
         &self.params
+    }
+
+    /// The minimum local contrast in effect, gray levels: the settings' `min_white_black_diff`
+    /// or what [`TagDetector::set_min_contrast`] raised it to.
+    pub fn min_contrast(&self) -> u8 {
+        self.contrast
     }
 
     /// The C image buffer for a `width × height` region, reused when the size is unchanged.
@@ -392,6 +438,38 @@ impl TagDetector for AprilTagDetector {
         self.detector.set_refine_edges(own.refine_edges);
         self.params = own;
         found
+    }
+
+    fn set_min_contrast(&mut self, gray_levels: u8) {
+        let contrast = gray_levels.max(self.params.min_white_black_diff);
+        if contrast != self.contrast {
+            self.contrast = contrast;
+            self.detector
+                .set_thresholds(quad_thresholds(&DetectorParams {
+                    min_white_black_diff: contrast,
+                    ..self.params
+                }));
+        }
+    }
+}
+
+/// The C library's quad thresholds for `params`: its own defaults (`apriltag_detector_create`
+/// of 3.2.0: `max_nmaxima` 10, `critical_rad` 0, `cos_critical_rad` cos 10°, `max_line_fit_mse`
+/// 10, `deglitch` off) except the two of [`DetectorParams`].
+///
+/// apriltag 0.4 writes `min_opposite_angle.as_radians()` into `cos_critical_rad` unconverted
+/// (`QuadThresholds::to_c_params`), so the cosine is passed as that angle's radians to keep the
+/// C default.
+fn quad_thresholds(params: &DetectorParams) -> apriltag::detector::QuadThresholds {
+    use measurements::Angle;
+    apriltag::detector::QuadThresholds {
+        min_cluster_pixels: params.min_cluster_pixels,
+        max_maxima_number: 10,
+        min_angle: Angle::from_radians(0.0),
+        min_opposite_angle: Angle::from_radians(10f64.to_radians().cos()),
+        max_mse: noisy_float::types::r32(10.0),
+        min_white_black_diff: params.min_white_black_diff,
+        deglitch: false,
     }
 }
 

@@ -1,5 +1,6 @@
 //! Grayscale images and pixel rectangles: decoding PNG, JPEG and PGM/PNM files to 8-bit luma,
-//! and the integer regions of interest the detector searches.
+//! the integer regions of interest the detector searches, and a robust estimate of an image's
+//! sensor noise (which sets the detector's contrast threshold).
 //!
 //! Pixel convention (`docs/conventions.md`, *Pixels and images*): `(0, 0)` is the top-left
 //! corner of the top-left pixel and the centre of pixel `(i, j)` is `(i + 0.5, j + 0.5)`. A
@@ -138,6 +139,49 @@ pub fn read_image(path: &Path) -> Result<GrayImage, VisionError> {
     decode_image(path, &bytes)
 }
 
+/// A robust estimate of the standard deviation of an image's pixel noise, gray levels: from the
+/// differences of horizontally adjacent pixels on every `row_step`-th row (for white noise of σ
+/// they are normal with σ√2), the median of their absolute values (robust to the edges and
+/// texture, which change few neighbour pairs), interpolated inside its integer bin, divided by
+/// Φ⁻¹(¾)·√2. Smooth shading adds nothing; noise correlated between neighbours (demosaicing,
+/// compression) reads lower than its σ. A noise-free image reads ≈ 0.26 (the bin of 0 is taken
+/// as spread over [0, ½)); 0 for an image narrower than 2 pixels.
+pub fn noise_sigma(image: &GrayImage, row_step: u32) -> f64 {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    if w < 2 || h == 0 {
+        return 0.0;
+    }
+    let raw = image.as_raw();
+    let mut histogram = [0u64; 256];
+    let mut count = 0u64;
+    for row in (0..h).step_by(row_step.max(1) as usize) {
+        let line = &raw[row * w..(row + 1) * w];
+        for pair in line.windows(2) {
+            histogram[usize::from(pair[0].abs_diff(pair[1]))] += 1;
+        }
+        count += (w - 1) as u64;
+    }
+    // The median of a continuous |d| whose values are spread uniformly over [k − ½, k + ½)
+    // around each integer k (over [0, ½) for 0, which holds half the width).
+    let half = count as f64 / 2.0;
+    let mut below = 0.0;
+    for (k, &n) in histogram.iter().enumerate() {
+        let n = n as f64;
+        if n > 0.0 && below + n >= half {
+            let (start, width) = if k == 0 {
+                (0.0, 0.5)
+            } else {
+                (k as f64 - 0.5, 1.0)
+            };
+            let median = start + width * (half - below) / n;
+            // Φ⁻¹(0.75) = 0.674 489 75…
+            return median / (0.674_489_750_196_081_7 * std::f64::consts::SQRT_2);
+        }
+        below += n;
+    }
+    0.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,6 +236,31 @@ mod tests {
             "{err}"
         );
         assert!(err.is_bad_input());
+    }
+
+    /// Seeded Gaussian noise of known σ on a smooth ramp with a few hard edges: the estimate is
+    /// within 8% of σ (the quantization to whole gray levels and the sample's spread).
+    #[test]
+    fn noise_sigma_recovers_the_noise_of_a_shaded_image() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for sigma in [1.5, 3.0, 6.0] {
+            let noise = Normal::new(0.0, sigma).unwrap();
+            let image = GrayImage::from_fn(320, 240, |x, y| {
+                let edge = if (x / 40) % 2 == 0 { 0.0 } else { 90.0 };
+                let v = 60.0 + 0.2 * f64::from(x) + 0.1 * f64::from(y) + edge;
+                image::Luma([(v + noise.sample(&mut rng)).round().clamp(0.0, 255.0) as u8])
+            });
+            let got = noise_sigma(&image, 2);
+            assert!(
+                (got / sigma - 1.0).abs() < 0.08,
+                "σ {sigma}: estimated {got}"
+            );
+        }
+        assert_eq!(noise_sigma(&GrayImage::new(1, 5), 1), 0.0);
+        // A flat image reads as the quantization's floor (|d| spread over [0, ½)).
+        assert!(noise_sigma(&GrayImage::new(8, 8), 1) < 0.3);
     }
 
     #[test]

@@ -84,7 +84,7 @@ pub use fusion::{
     FusionMethod, FusionParams, HeadPoseEstimate, HeadbandModel, TagObservation, ValidFusionParams,
     fuse, tag_weight,
 };
-pub use image::{GrayImage, PixelRect, decode_image, read_image};
+pub use image::{GrayImage, PixelRect, decode_image, noise_sigma, read_image};
 pub use input::{IMAGE_EXTENSIONS, ImageDirectory, SourceFrame, Y4mChroma, Y4mReader};
 pub use parallel::{FrameInput, ProcessedFrame, QueuedFrame, process_in_segments};
 pub use pipeline::{FrameResult, HeadPosePipeline, Search, TrackingParams, frame_record};

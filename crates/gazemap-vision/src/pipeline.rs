@@ -2,7 +2,8 @@
 //! interest around the previous frame's headband when tracking; when there is none or the
 //! headband is lost there, optionally a coarse search of the whole frame at a quad decimation,
 //! refined at full resolution in a region around what it found, and a full-resolution search of
-//! the whole frame when that is off or fails), tag poses, and fusion.
+//! the whole frame when that is off or fails), with the detector's contrast threshold set above
+//! each frame's noise; tag poses; and fusion.
 
 use gazemap_geometry::PinholeCamera;
 
@@ -15,13 +16,16 @@ use crate::fusion::{
 use crate::image::{GrayImage, PixelRect};
 use crate::pose::{TagPoseEstimator, TagPoseParams};
 
-/// Region-of-interest tracking.
+/// Where and how the pipeline searches a frame: region-of-interest tracking, the contrast
+/// threshold from the frame's noise, and the coarse whole-frame search.
 ///
 /// | name | default | range | purpose |
 /// | --- | --- | --- | --- |
 /// | `enabled` | `true` | — | search near the previous frame's headband first |
 /// | `margin_factor` | `0.6` | ≥ 0 | the region is the box of the previous frame's headband tag corners grown by this fraction of its larger side on every side (room for head motion and for tags turning into view) |
 /// | `min_margin_px` | `24` | ≥ 0 | … and by at least this many pixels |
+/// | `noise_contrast` | `7.0` | ≥ 0 (0: off) | the detector's minimum local contrast is raised, per frame, to this many times the frame's noise σ ([`crate::noise_sigma`]): the range of 144 noise samples (the C library's 3×3 tiles of 4×4 pixels) stays below ≈ 6.5σ, so flat areas are not segmented into noise blobs. On the renderer sweep at noise σ 2, 4 and 6 this keeps every tag and pose and cuts the whole-frame search's CPU time 20–25× (`BENCHMARKS.md`) |
+/// | `max_contrast` | `40` | 0–255 | … but to no more than this many gray levels (a tag's black–white step must exceed it: at 50 the low-contrast sweep lost tags) |
 /// | `coarse_decimate` | `1.0` (off: at 2 the renderer sweep's p95 rotation error at 640×480 rose from within its 1.5° bar to 1.84°) | 1 (off), or > 1 | the whole frame is first searched at this quad decimation (with edge refinement), and the headband tags it finds give a region (grown as above) searched at full resolution; 1 searches the whole frame at full resolution directly |
 ///
 /// The whole frame is searched when there is no previous headband (or `enabled` is off), or
@@ -39,7 +43,16 @@ pub struct TrackingParams {
     pub min_margin_px: f64,
     /// Quad decimation of the coarse whole-frame search (1: none).
     pub coarse_decimate: f32,
+    /// The detector's minimum contrast as a multiple of the frame's noise σ (0: the detector's
+    /// own setting only).
+    pub noise_contrast: f64,
+    /// Upper bound of the noise-derived contrast, gray levels.
+    pub max_contrast: u8,
 }
+
+/// Every how many rows the frame's noise is sampled ([`crate::noise_sigma`]): 180 rows of a
+/// 720-row frame, ≈ 0.2 ms.
+const NOISE_ROW_STEP: u32 = 4;
 
 impl Default for TrackingParams {
     fn default() -> Self {
@@ -48,6 +61,8 @@ impl Default for TrackingParams {
             margin_factor: 0.6,
             min_margin_px: 24.0,
             coarse_decimate: 1.0,
+            noise_contrast: 7.0,
+            max_contrast: 40,
         }
     }
 }
@@ -131,6 +146,7 @@ impl<D: TagDetector> HeadPosePipeline<D> {
         for (name, value) in [
             ("margin_factor", tracking.margin_factor),
             ("min_margin_px", tracking.min_margin_px),
+            ("noise_contrast", tracking.noise_contrast),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(VisionError::InvalidParameter {
@@ -182,6 +198,14 @@ impl<D: TagDetector> HeadPosePipeline<D> {
                 expected_width: size.width,
                 expected_height: size.height,
             });
+        }
+        if self.tracking.noise_contrast > 0.0 {
+            let sigma = crate::image::noise_sigma(image, NOISE_ROW_STEP);
+            let levels = (self.tracking.noise_contrast * sigma)
+                .ceil()
+                .min(f64::from(self.tracking.max_contrast));
+            // In 0..=255 by the bound above.
+            self.detector.set_min_contrast(levels as u8);
         }
         let needed = self.fusion.min_tags;
         let previous = self.previous.filter(|_| self.tracking.enabled);

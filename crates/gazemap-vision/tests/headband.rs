@@ -160,3 +160,62 @@ fn rendered_headband_poses_are_recovered_within_the_bars() {
         }
     }
 }
+
+/// The contrast threshold from the frame's noise (the default) finds the same headband tags
+/// with the same corners as the C library's own threshold, at the renderer's noise and at three
+/// times it with dim tags (white 0.35, black 0.1), on seeded random poses at 1280×720.
+#[test]
+fn the_noise_contrast_threshold_keeps_every_tag_of_the_upstream_threshold() {
+    let camera = camera_1280();
+    for (noise_sigma, white, black, seed) in [(2.0, 0.85, 0.06, 21), (6.0, 0.35, 0.1, 22)] {
+        let render = RenderParams {
+            noise_sigma,
+            white,
+            black,
+            ..RenderParams::default()
+        };
+        let renderer = HeadbandRenderer::new(camera, &model(), render).unwrap();
+        let pipeline = |noise_contrast| {
+            HeadPosePipeline::new(
+                AprilTagDetector::new(DetectorParams::default()).unwrap(),
+                camera,
+                model(),
+                TagPoseParams::default(),
+                FusionParams::default(),
+                TrackingParams {
+                    enabled: false,
+                    noise_contrast,
+                    ..TrackingParams::default()
+                },
+            )
+            .unwrap()
+        };
+        let (mut upstream, mut from_noise) = (pipeline(0.0), pipeline(7.0));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut tags = 0;
+        for index in 0..4u64 {
+            let truth = random_pose(&mut rng);
+            let image = renderer
+                .render(&truth.camera_from_head(), seed * 100 + index)
+                .image;
+            let a = upstream.process(index, &image).unwrap();
+            let b = from_noise.process(index, &image).unwrap();
+            assert_eq!(
+                a.detections, b.detections,
+                "noise σ {noise_sigma}, frame {index}"
+            );
+            assert_eq!(a.estimate, b.estimate);
+            tags += a.detections.len();
+        }
+        assert!(
+            tags >= 12,
+            "noise σ {noise_sigma}: only {tags} tags in 4 frames"
+        );
+        let raised = from_noise.detector().min_contrast();
+        let expected = (7.0 * noise_sigma).min(40.0);
+        assert!(
+            (f64::from(raised) - expected).abs() <= 0.15 * expected,
+            "noise σ {noise_sigma}: contrast {raised}, expected ≈ {expected}"
+        );
+    }
+}
