@@ -647,3 +647,74 @@ fn simulate_video_then_headpose_with_labels_recovers_the_studys_poses() {
         study.len()
     );
 }
+
+/// `headpose` over several inputs (a directory of rendered frames, a glob pattern matching a
+/// second one, and a directory that does not exist): one CSV per input named after it, the
+/// missing input reported by name without stopping the others, exit code 2; a bad
+/// `--noise-contrast` is a usage error.
+#[test]
+fn headpose_runs_many_recordings_and_reports_a_failing_one_without_stopping() {
+    use gazemap_vision::{HeadbandModel, HeadbandRenderer, RenderParams};
+    let dir = tempfile::tempdir().unwrap();
+    let camera = gazemap_formats::CameraFile::read(&example("driver_camera.json"))
+        .unwrap()
+        .camera;
+    let headband = gazemap_formats::Headband::read(&example("headband.json")).unwrap();
+    let model = HeadbandModel::from_headband(&headband).unwrap();
+    let renderer = HeadbandRenderer::new(camera, &model, RenderParams::default()).unwrap();
+    for (drive, yaw) in [("drive_a", -20.0), ("drive_b", 35.0)] {
+        let frames = dir.path().join("fleet").join(drive);
+        std::fs::create_dir_all(&frames).unwrap();
+        for k in 0..2u32 {
+            let pose = gazemap_geometry::HeadPose::new(
+                nalgebra::Vector3::new(0.0, 0.0, 0.7),
+                gazemap_geometry::EulerAngles::from_degrees(5.0, yaw + 10.0 * f64::from(k), 0.0),
+            );
+            let image = renderer
+                .render(&pose.camera_from_head(), u64::from(k))
+                .image;
+            image.save(frames.join(format!("{k:06}.png"))).unwrap();
+        }
+    }
+    let out_dir = dir.path().join("poses");
+    let fleet = dir.path().join("fleet");
+    let args = |extra: &[&str]| -> Output {
+        let a = fleet.join("drive_a");
+        let pattern = fleet.join("drive_b*");
+        let missing = fleet.join("drive_c");
+        let mut v = vec![
+            "headpose",
+            "--frames",
+            a.to_str().unwrap(),
+            pattern.to_str().unwrap(),
+            missing.to_str().unwrap(),
+            "--camera",
+            "examples/driver_camera.json",
+            "--headband",
+            "examples/headband.json",
+            "--out-dir",
+            out_dir.to_str().unwrap(),
+        ];
+        v.extend_from_slice(extra);
+        gazemap(&v)
+    };
+    let out = args(&[]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("drive_c"), "{err}");
+    assert!(err.contains("1 of 3 inputs failed"), "{err}");
+    for drive in ["drive_a", "drive_b"] {
+        let csv = std::fs::read_to_string(out_dir.join(format!("{drive}.csv"))).unwrap();
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        assert_eq!(rows.len(), 2, "{drive}: {csv}");
+        assert!(
+            rows.iter()
+                .all(|r| r.starts_with(drive) && !r.contains("missing")),
+            "{drive}: {csv}"
+        );
+    }
+    assert!(!out_dir.join("drive_c.csv").exists());
+    let out = args(&["--noise-contrast=-1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("noise_contrast"), "{}", stderr(&out));
+}

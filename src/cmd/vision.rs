@@ -54,6 +54,10 @@ pub struct DetectorArgs {
     /// Threads the detector uses inside one image.
     #[arg(long, default_value_t = DetectorParams::default().threads, value_name = "N")]
     pub threads: u32,
+    /// Minimum local contrast segmented, gray levels (the C library's min_white_black_diff;
+    /// headpose raises it above each frame's noise, see --noise-contrast).
+    #[arg(long, default_value_t = DetectorParams::default().min_white_black_diff, value_name = "LEVELS")]
+    pub min_contrast: u8,
 }
 
 impl DetectorArgs {
@@ -64,6 +68,7 @@ impl DetectorArgs {
             blur_sigma: self.blur,
             refine_edges: self.refine_edges,
             threads: self.threads,
+            min_white_black_diff: self.min_contrast,
             ..DetectorParams::default()
         }
     }
@@ -194,6 +199,14 @@ pub struct HeadposeArgs {
     /// 2 is faster, but loses accuracy on small tags).
     #[arg(long, default_value_t = TrackingParams::default().coarse_decimate, value_name = "FACTOR")]
     pub coarse_decimate: f32,
+    /// Raise the detector's minimum contrast to this many times each frame's noise σ (at most
+    /// --max-contrast gray levels), so that flat noisy areas are not searched for quads; 0: the
+    /// detector's --min-contrast only.
+    #[arg(long, default_value_t = TrackingParams::default().noise_contrast, value_name = "K")]
+    pub noise_contrast: f64,
+    /// Upper bound of the contrast derived from the noise, gray levels.
+    #[arg(long, default_value_t = TrackingParams::default().max_contrast, value_name = "LEVELS")]
+    pub max_contrast: u8,
     /// Workers processing frames of one offline input in parallel [default: the cores; with
     /// --out-dir and at least as many inputs as cores, 1].
     #[arg(long, value_name = "N")]
@@ -513,6 +526,8 @@ impl HeadposeSetup {
         let tracking = TrackingParams {
             enabled: !args.no_tracking,
             coarse_decimate: args.coarse_decimate,
+            noise_contrast: args.noise_contrast,
+            max_contrast: args.max_contrast,
             ..TrackingParams::default()
         };
         let s = Self {
@@ -522,7 +537,8 @@ impl HeadposeSetup {
             fusion,
             tracking,
         };
-        s.pipeline().context("--min-tags or --coarse-decimate")?;
+        s.pipeline()
+            .context("--min-tags, --coarse-decimate or --noise-contrast")?;
         Ok(s)
     }
 
