@@ -451,6 +451,7 @@ fn parse_fixed(spec: &str) -> anyhow::Result<Hyperparameters> {
             sigma_f,
             length_scale,
             sigma_n,
+            noise: None,
         }),
         _ => Err(bad("give all of sigma_f, length_scale and sigma_n".to_owned()).into()),
     }

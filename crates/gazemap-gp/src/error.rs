@@ -171,7 +171,9 @@ pub enum GpError {
         message: String,
     },
     /// A serialized model has a format version this build cannot read.
-    #[error("model format version {found} is not supported (this build reads version {supported})")]
+    #[error(
+        "model format version {found} is not supported (this build reads versions 2 to {supported})"
+    )]
     FormatVersion {
         /// Version found in the data.
         found: u32,

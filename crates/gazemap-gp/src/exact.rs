@@ -50,6 +50,9 @@ pub(crate) struct CoreEval {
     pub penalty: f64,
     /// Factors for prediction, if requested.
     pub factors: Option<ExactFactors>,
+    /// Number K of noise-function weights: `grad_a` / `grad_b` are laid out as
+    /// [η…, ln λ, v₁ … v_K] (see [`crate::noise`]).
+    pub noise_params: usize,
 }
 
 /// What an exact model keeps to predict.
@@ -118,28 +121,34 @@ pub(crate) struct ExactProblem<'a> {
     pub y: &'a [f64],
     pub h: MatRef<'a, f64>,
     pub beta_mode: BetaMode,
+    /// The noise features ψ(xᵢ), n×K column-major (K = 0: homoscedastic).
+    pub psi: &'a [f64],
 }
 
 impl ExactProblem<'_> {
-    /// Evaluates the likelihood pieces at (kernel, λ). `grad` asks for aⱼ, bⱼ; `factors` keeps
-    /// what prediction needs.
+    /// Evaluates the likelihood pieces at (kernel, λ, v): C = R + diag(λᵢ), λᵢ = λ·exp(vᵀψᵢ).
+    /// `grad` asks for aⱼ, bⱼ; `factors` keeps what prediction needs.
     pub fn eval<K: Kernel>(
         &self,
         kernel: &K,
         lambda: f64,
+        v: &[f64],
         grad: bool,
         factors: bool,
     ) -> Result<CoreEval> {
         let n = self.x.len();
+        let lam = crate::noise::point_ratios(lambda, self.psi, n, v);
+        let lam_max = lam.iter().fold(0.0f64, |a, &b| a.max(b));
         let p = self.h.ncols();
         assert_eq!(self.h.nrows(), n, "design rows vs points");
         assert_eq!(self.y.len(), n, "targets vs points");
         let par = linalg::par();
         // C = R + λI + jitter·I, lower triangle.
-        let (l, jitter) = linalg::cholesky_with_jitter(n, 1.0 + lambda, par, |mut a, jit| {
+        let diag = if v.is_empty() { lambda } else { lam_max };
+        let (l, jitter) = linalg::cholesky_with_jitter(n, 1.0 + diag, par, |mut a, jit| {
             linalg::gram_lower(kernel, self.x, a.as_mut());
             for i in 0..n {
-                a[(i, i)] += lambda + jit;
+                a[(i, i)] += lam[i] + jit;
             }
         })?;
         let half_logdet_c = linalg::half_logdet(l.as_ref());
@@ -175,7 +184,7 @@ impl ExactProblem<'_> {
         );
 
         let (grad_a, grad_b) = if grad {
-            self.gradient_terms(kernel, lambda, l.as_ref(), &alpha, g.as_ref(), l_a.as_ref())
+            self.gradient_terms(kernel, &lam, l.as_ref(), &alpha, g.as_ref(), l_a.as_ref())
         } else {
             (Vec::new(), Vec::new())
         };
@@ -198,15 +207,16 @@ impl ExactProblem<'_> {
             grad_b,
             penalty: 0.0,
             factors,
+            noise_params: v.len(),
         })
     }
 
-    /// aⱼ = αᵀ∂Cα and bⱼ = tr(P ∂C) for η and ln λ, from the factor L (n×n), α (n), G (n×p)
-    /// and L_A (p×p).
+    /// aⱼ = αᵀ∂Cα and bⱼ = tr(P ∂C) for η, ln λ and the noise weights v, from the per-point
+    /// noise ratios λᵢ, the factor L (n×n), α (n), G (n×p) and L_A (p×p).
     pub(crate) fn gradient_terms<K: Kernel>(
         &self,
         kernel: &K,
-        lambda: f64,
+        lam: &[f64],
         l: MatRef<'_, f64>,
         alpha: &[f64],
         g: MatRef<'_, f64>,
@@ -270,9 +280,21 @@ impl ExactProblem<'_> {
                 grad_b[k] += part[np + k];
             }
         }
-        // ∂C/∂ln λ = λI.
-        grad_a[np] = lambda * linalg::dot(alpha, alpha);
-        grad_b[np] = lambda * (0..n).map(|i| pm[(i, i)]).sum::<f64>();
+        // ∂C/∂ln λ = diag(λᵢ), ∂C/∂vₖ = diag(λᵢψᵢₖ).
+        let kf = self.psi.len() / n.max(1);
+        if kf == 0 {
+            // the homoscedastic sums, in the homoscedastic order
+            let lambda = lam.first().copied().unwrap_or(0.0);
+            grad_a[np] = lambda * linalg::dot(alpha, alpha);
+            grad_b[np] = lambda * (0..n).map(|i| pm[(i, i)]).sum::<f64>();
+        } else {
+            let per_a: Vec<f64> = (0..n).map(|i| lam[i] * alpha[i] * alpha[i]).collect();
+            let per_b: Vec<f64> = (0..n).map(|i| lam[i] * pm[(i, i)]).collect();
+            grad_a.truncate(np);
+            grad_b.truncate(np);
+            grad_a.extend(crate::noise::chain(&per_a, self.psi, kf));
+            grad_b.extend(crate::noise::chain(&per_b, self.psi, kf));
+        }
         (grad_a, grad_b)
     }
 }

@@ -14,8 +14,8 @@ use crate::model::{GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver, Silent};
 use crate::params::{ActiveSet, BetaMode, GpParams, Hyperparameters, Method, ValidGpParams};
 use crate::search::{
-    Fitted, Likelihood, fit_likelihood, full_value_grad, make_kernel, random_subset,
-    warm_start_subset,
+    Fitted, Likelihood, fit_likelihood, full_value_grad, make_kernel, noise_features,
+    noise_template, random_subset, warm_start_subset,
 };
 
 pub use crate::search::default_initial;
@@ -74,10 +74,11 @@ impl Likelihood for ExactProblem<'_> {
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
         grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<ExactFactors>)> {
-        let mut core = self.eval(kernel, lambda, grad, factors)?;
+        let mut core = self.eval(kernel, lambda, v, grad, factors)?;
         let f = core.factors.take();
         Ok((core, f))
     }
@@ -87,20 +88,23 @@ impl Likelihood for ExactProblem<'_> {
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
     ) -> Result<(CoreEval, Option<ExactFactors>)> {
-        self.evaluate(kernel, lambda, false, true)
+        self.evaluate(kernel, lambda, v, false, true)
     }
     fn complete_gradient(
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
         core: &mut CoreEval,
         factors: Option<&ExactFactors>,
     ) -> Result<()> {
         let f = factors.expect("the exact value stage keeps its factors");
+        let lam = crate::noise::point_ratios(lambda, self.psi, self.y.len(), v);
         let (a, b) = self.gradient_terms(
             kernel,
-            lambda,
+            &lam,
             f.l.as_ref(),
             &f.alpha,
             f.g.as_ref(),
@@ -113,14 +117,17 @@ impl Likelihood for ExactProblem<'_> {
 }
 
 /// The exact problem of `data`: its design `h` (n×p column-major, from
-/// [`TrainingData::design`]) and the β mode (plug-in without a basis).
+/// [`TrainingData::design`]), the β mode (plug-in without a basis) and the noise features
+/// `psi` (n×K column-major, see [`noise_features`]).
 fn exact_problem<'a>(
     params: &GpParams,
     data: &'a TrainingData,
     h: &'a [f64],
     p: usize,
+    psi: &'a [f64],
 ) -> ExactProblem<'a> {
     ExactProblem {
+        psi,
         x: data.rows(),
         y: data.y(),
         h: MatRef::from_column_major_slice(h, data.n(), p),
@@ -139,15 +146,19 @@ fn fit_exact(
 ) -> Result<GpModel> {
     check_exact_size(data.n())?;
     let (h, p) = data.design(params.basis)?;
-    let prob = exact_problem(params, data, &h, p);
+    let template = noise_template(params, data);
+    let psi = noise_features(template.as_ref(), data);
+    let prob = exact_problem(params, data, &h, p, &psi);
     let sub = warm_start_subset(params, data, None);
     // A subset whose design the basis rejects (e.g. a column constant on the subset only)
     // just means no warm start.
     let sub_design = sub.as_ref().and_then(|d| d.design(params.basis).ok());
+    let sub_psi = sub.as_ref().map(|d| noise_features(template.as_ref(), d));
     let sub_prob = sub
         .as_ref()
         .zip(sub_design.as_ref())
-        .map(|(d, (h, p))| exact_problem(params, d, h, *p));
+        .zip(sub_psi.as_ref())
+        .map(|((d, (h, p)), psi)| exact_problem(params, d, h, *p, psi));
     let Fitted {
         hyper,
         kernel,
@@ -166,6 +177,7 @@ fn fit_exact(
         weights: alpha,
         sigma_f2: s,
         noise_var: hyper.sigma_n * hyper.sigma_n,
+        noise: hyper.noise.clone(),
         basis: params.basis,
         beta: core.beta.clone(),
         l,
@@ -280,7 +292,8 @@ fn fit_subset(
 pub struct LmlEvaluation {
     /// log p(y | X, θ) (approximate for FITC; the VFE lower bound for VFE).
     pub value: f64,
-    /// Gradient with respect to (ln σf, ln ℓ₁ … ln ℓ_k, ln σn).
+    /// Gradient with respect to (ln σf, ln ℓ₁ … ln ℓ_k, ln σn, w₁ … w_K), w the weights of the
+    /// noise function (none when homoscedastic).
     pub gradient: Vec<f64>,
     /// β̂ at these hyperparameters.
     pub beta: Vec<f64>,
@@ -302,13 +315,18 @@ impl ValidGpParams {
         let kernel = make_kernel(params, h, data.dim())?;
         let s = h.sigma_f * h.sigma_f;
         let lambda = h.sigma_n * h.sigma_n / s;
+        let mut with_noise = params.clone();
+        with_noise.fixed = Some(h.clone());
+        let template = noise_template(&with_noise, data);
+        let v = template.as_ref().map_or(&[][..], |f| &f.weights[..]);
+        let psi = noise_features(template.as_ref(), data);
         let core = match params.method {
             Method::Exact | Method::SubsetOfData => {
                 let (hm, p) = data.design(params.basis)?;
-                exact_problem(params, data, &hm, p).eval(&kernel, lambda, true, false)?
+                exact_problem(params, data, &hm, p, &psi).eval(&kernel, lambda, v, true, false)?
             }
             Method::Fitc | Method::Vfe => {
-                crate::sparse::evaluate_at(params, data, &kernel, lambda)?
+                crate::sparse::evaluate_at(params, data, &kernel, lambda, &psi, v)?
             }
         };
         let (value, gradient) = full_value_grad(&core, s);

@@ -8,7 +8,10 @@
 //!
 //! y = h(x)ᵀβ + f(x) + ε, f ~ GP(0, σf² ρ(x, x′)), ε ~ N(0, σn²), with a basis h ([`Basis`]),
 //! a unit-amplitude kernel ρ ([`Kernel`], [`KernelKind`]) and β either plugged in by
-//! generalized least squares or marginalized under a vague prior ([`BetaMode`]).
+//! generalized least squares or marginalized under a vague prior ([`BetaMode`]). The noise may
+//! depend on the input (heteroscedastic GP): ε(x) ~ N(0, σn²·exp(wᵀψ(x))) with a
+//! low-dimensional basis ψ ([`NoiseBasis`]) whose weights w are fitted with the kernel
+//! hyperparameters by the same (exact, FITC or VFE) marginal likelihood ([`noise`]).
 //!
 //! # Overview
 //!
@@ -73,6 +76,7 @@
 //! | `subset_size` | 2000 | ≥ 2 | size of the active set for `SubsetOfData` (`fitrgp`'s `ActiveSetSize`) |
 //! | `active_set` | `Greedy` | `Random`, `Greedy` | how the subset is chosen |
 //! | `inducing` | `KMeans(256)` | `KMeans(m)`, `Given(points)` | inducing points of FITC / VFE |
+//! | `noise` | `Constant` | `Constant`, `Linear`, `Quadratic` | basis ψ of the log noise variance ln σn²(x) = ln σn² + wᵀψ(x) on the standardized input ([`noise`]); w in [`Hyperparameters::noise`], \|wₖ\| ≤ `bounds.noise_weight` (default 4) |
 //! | `warm_start` | `Auto` | `Auto`, `Off`, `Subset(k)` | start the search from the optimum of a looser search on a seeded random subset ([`WarmStart`]; exact n ≥ 1500 → 500 points, sparse → k = max(10m, n/10) when n ≥ 4k); the search on all data then applies its usual stopping rules |
 //!
 //! # Semantics against MATLAB `fitrgp` and scikit-learn
@@ -84,7 +88,8 @@
 //!   alpha=0, normalize_y=False)`; the log marginal likelihoods agree to 1e-9 (tested).
 //! - Log marginal likelihoods include all constants (−n/2 ln 2π; −(n−p)/2 ln 2π for marginal β).
 //! - Gradients are with respect to (ln σf, ln ℓ…, ln σn); scikit-learn's θ uses ln σf², ln σn².
-//! - Predictive `var` includes the noise σn²; `var_latent` does not. Jitter (bounded, reported
+//! - Predictive `var` includes the noise σn² (σn²(x*) with a noise function); `var_latent`
+//!   does not. Jitter (bounded, reported
 //!   in [`FitReport::jitter`]) is numerical only and is never added to the predictive variance.
 //! - Duplicate training points are allowed when the noise is fitted (repeated measurements);
 //!   with fixed noise σn/σf < 1e-6 they are a [`GpError::DuplicatePoints`] error.
@@ -92,8 +97,9 @@
 //! # Modules
 //!
 //! [`data`] (inputs, basis), [`kernel`] (kernels), [`params`] (options), [`fit`] (fitting),
-//! [`model`] (prediction, serialization), [`observer`] (progress), [`optim`] (bounded L-BFGS);
-//! the likelihood engines live in the private `exact`, `sparse` and `linalg` modules.
+//! [`model`] (prediction, serialization), [`noise`] (input-dependent noise), [`observer`]
+//! (progress), [`optim`] (bounded L-BFGS); the likelihood engines live in the private `exact`,
+//! `sparse` and `linalg` modules.
 
 pub mod data;
 pub mod error;
@@ -102,6 +108,7 @@ pub mod fit;
 pub mod kernel;
 pub(crate) mod linalg;
 pub mod model;
+pub mod noise;
 pub mod observer;
 pub mod optim;
 pub mod params;
@@ -120,6 +127,7 @@ pub use linalg::JITTER_LADDER;
 pub use model::{
     FORMAT_VERSION, FitReport, GpModel, PointPrediction, Prediction, interval_z, normal_quantile,
 };
+pub use noise::{NoiseBasis, NoiseFunction};
 pub use observer::{FitEvent, FitObserver, Silent};
 pub use optim::{OptimOptions, StopReason};
 pub use params::{

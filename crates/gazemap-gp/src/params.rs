@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::Basis;
 use crate::error::{GpError, Result};
 use crate::kernel::KernelKind;
+use crate::noise::{NoiseBasis, NoiseFunction};
 use crate::optim::OptimOptions;
 
 /// How the basis coefficients β are handled.
@@ -147,18 +148,43 @@ pub struct Hyperparameters {
     pub sigma_f: f64,
     /// Length scale(s) ℓ: one value, or one per input dimension for ARD.
     pub length_scale: Vec<f64>,
-    /// Noise standard deviation σn.
+    /// Noise standard deviation σn (with an input-dependent noise function: at the centre of
+    /// its standardization, where ψ = 0).
     pub sigma_n: f64,
+    /// The input-dependent noise σn²(x) = σn²·exp(wᵀψ(x)), or `None` for one noise level
+    /// (see [`crate::noise`]).
+    pub noise: Option<NoiseFunction>,
 }
 
 impl Hyperparameters {
-    /// Isotropic hyperparameters.
+    /// Isotropic hyperparameters (homoscedastic).
     pub fn new(sigma_f: f64, length_scale: f64, sigma_n: f64) -> Self {
         Self {
             sigma_f,
             length_scale: vec![length_scale],
             sigma_n,
+            noise: None,
         }
+    }
+
+    /// The same hyperparameters with the input-dependent noise function `noise`.
+    pub fn with_noise(mut self, noise: NoiseFunction) -> Self {
+        self.noise = Some(noise);
+        self
+    }
+
+    /// The noise variance at input `x`: σn²·exp(wᵀψ(x)) (σn² without a noise function).
+    pub fn noise_var_at(&self, x: &[f64]) -> f64 {
+        let s2 = self.sigma_n * self.sigma_n;
+        match &self.noise {
+            Some(f) => s2 * f.multiplier(x),
+            None => s2,
+        }
+    }
+
+    /// The weights of the noise function (empty when homoscedastic).
+    pub(crate) fn noise_weights(&self) -> &[f64] {
+        self.noise.as_ref().map_or(&[], |f| &f.weights)
     }
 
     pub(crate) fn check(&self, allow_zero_noise: bool) -> Result<()> {
@@ -209,6 +235,9 @@ pub struct Bounds {
     pub sigma_f: (f64, f64),
     /// (lower, upper) factor on std(y).
     pub sigma_n: (f64, f64),
+    /// Bound W on each weight of the noise function, |wₖ| ≤ W (features of the standardized
+    /// input, see [`crate::noise`]).
+    pub noise_weight: f64,
 }
 
 impl Default for Bounds {
@@ -217,6 +246,7 @@ impl Default for Bounds {
             length_scale: (1e-3, 1e3),
             sigma_f: (1e-3, 1e3),
             sigma_n: (1e-4, 1e3),
+            noise_weight: 4.0,
         }
     }
 }
@@ -235,6 +265,7 @@ pub struct GpParams {
     pub(crate) seed: u64,
     pub(crate) profile_sigma_f: bool,
     pub(crate) optim: OptimOptions,
+    pub(crate) noise: NoiseBasis,
     pub(crate) subset_size: usize,
     pub(crate) active_set: ActiveSet,
     pub(crate) inducing: Inducing,
@@ -259,6 +290,7 @@ impl Default for GpParams {
             active_set: ActiveSet::Greedy,
             inducing: Inducing::default(),
             warm_start: WarmStart::default(),
+            noise: NoiseBasis::Constant,
         }
     }
 }
@@ -345,6 +377,14 @@ impl GpParams {
         self
     }
 
+    /// The basis of the log noise variance ([`crate::noise`]; default
+    /// [`NoiseBasis::Constant`], the homoscedastic GP). Its weights are fitted with the other
+    /// hyperparameters, or taken from the fixed / initial hyperparameters' noise function.
+    pub fn noise(mut self, basis: NoiseBasis) -> Self {
+        self.noise = basis;
+        self
+    }
+
     /// Checks the options that do not depend on the data.
     pub fn check(self) -> Result<ValidGpParams> {
         let bad = |name: &str, value: f64, reason| GpError::InvalidParameter {
@@ -365,6 +405,25 @@ impl GpParams {
         ] {
             if !(lo > 0.0 && hi.is_finite() && lo < hi) {
                 return Err(bad(name, lo, "need 0 < lower < upper < ∞"));
+            }
+        }
+        if !(self.bounds.noise_weight.is_finite() && self.bounds.noise_weight > 0.0) {
+            return Err(bad(
+                "bounds.noise_weight",
+                self.bounds.noise_weight,
+                "need 0 < W < ∞",
+            ));
+        }
+        for h in [&self.fixed, &self.initial].into_iter().flatten() {
+            if let Some(f) = &h.noise
+                && f.basis != self.noise
+            {
+                return Err(GpError::Unsupported(format!(
+                    "the hyperparameters' noise function has the {} basis but the options ask \
+                     for {}",
+                    f.basis.as_str(),
+                    self.noise.as_str()
+                )));
             }
         }
         if self.optim.max_iter == 0 || self.optim.memory == 0 {
@@ -450,6 +509,10 @@ impl ValidGpParams {
     /// Warm start of the hyperparameter search.
     pub fn warm_start(&self) -> WarmStart {
         self.0.warm_start
+    }
+    /// The basis of the log noise variance.
+    pub fn noise(&self) -> NoiseBasis {
+        self.0.noise
     }
 }
 

@@ -18,6 +18,7 @@ use crate::error::{GpError, Result};
 use crate::exact::CoreEval;
 use crate::kernel::{AnyKernel, Kernel};
 use crate::model::FitReport;
+use crate::noise::{NoiseBasis, NoiseFunction};
 use crate::observer::{FitEvent, FitObserver};
 use crate::optim::{self, OptimOptions, StopReason};
 use crate::params::{Bounds, GpParams, Hyperparameters, WarmStart};
@@ -28,12 +29,14 @@ pub(crate) trait Likelihood {
     type Factors;
     /// Number of training points (the warm start's curvature scale).
     fn points(&self) -> usize;
-    /// The likelihood pieces at (kernel, λ): with `grad` the gradient contractions, with
-    /// `factors` the predictor's factors.
+    /// The likelihood pieces at (kernel, λ, v) — v the noise-function weights, empty when
+    /// homoscedastic: with `grad` the gradient contractions, with `factors` the predictor's
+    /// factors.
     fn evaluate(
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
         grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<Self::Factors>)>;
@@ -45,8 +48,9 @@ pub(crate) trait Likelihood {
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
     ) -> Result<(CoreEval, Option<Self::Factors>)> {
-        self.evaluate(kernel, lambda, true, false)
+        self.evaluate(kernel, lambda, v, true, false)
     }
     /// Adds the gradient contractions to `core`, an evaluation by
     /// [`Likelihood::evaluate_value`] at the same (kernel, λ) with its `factors` (default:
@@ -56,6 +60,7 @@ pub(crate) trait Likelihood {
         &self,
         _kernel: &AnyKernel,
         _lambda: f64,
+        _v: &[f64],
         _core: &mut CoreEval,
         _factors: Option<&Self::Factors>,
     ) -> Result<()> {
@@ -105,7 +110,13 @@ pub(crate) fn fit_likelihood<P: Likelihood>(
             let s = hyper.sigma_f * hyper.sigma_f;
             let lambda = hyper.sigma_n * hyper.sigma_n / s;
             // The gradient at the optimum is known from the search; only the factors are new.
-            let (core, factors) = problem.evaluate(&kernel, lambda, searched.is_none(), true)?;
+            let (core, factors) = problem.evaluate(
+                &kernel,
+                lambda,
+                hyper.noise_weights(),
+                searched.is_none(),
+                true,
+            )?;
             finish_report(
                 &mut report,
                 searched.as_ref().unwrap_or(&core),
@@ -167,6 +178,7 @@ pub fn default_initial(data: &TrainingData, params: &GpParams) -> Result<Hyperpa
         sigma_f: sy / 2f64.sqrt(),
         length_scale,
         sigma_n: sy / 2f64.sqrt(),
+        noise: None,
     })
 }
 
@@ -176,28 +188,52 @@ struct LogBounds {
     pub log_sf: (f64, f64),
     pub log_l: Vec<(f64, f64)>,
     pub log_sn: (f64, f64),
+    /// Bounds of the noise-function weights (one per weight).
+    pub noise: Vec<(f64, f64)>,
 }
 
 impl LogBounds {
-    fn new(b: &Bounds, l0: &[f64], sy: f64) -> Self {
+    fn new(b: &Bounds, l0: &[f64], sy: f64, noise_weights: usize) -> Self {
         let lnb = |(lo, hi): (f64, f64), base: f64| (base.ln() + lo.ln(), base.ln() + hi.ln());
         Self {
             log_sf: lnb(b.sigma_f, sy),
             log_l: l0.iter().map(|&l| lnb(b.length_scale, l)).collect(),
             log_sn: lnb(b.sigma_n, sy),
+            noise: vec![(-b.noise_weight, b.noise_weight); noise_weights],
         }
     }
 }
 
+/// The noise function a fit of `data` starts from: the fixed or initial hyperparameters' one,
+/// else, for a non-constant basis, zero weights on the standardization of `data`.
+pub(crate) fn noise_template(params: &GpParams, data: &TrainingData) -> Option<NoiseFunction> {
+    let given = params
+        .fixed
+        .as_ref()
+        .or(params.initial.as_ref())
+        .and_then(|h| h.noise.clone());
+    given.or_else(|| {
+        (params.noise != NoiseBasis::Constant)
+            .then(|| NoiseFunction::standardized(params.noise, data.x_rows(), data.dim()))
+    })
+}
+
+/// The noise features ψ(xᵢ) of `data` under `noise` (n×K column-major; empty without).
+pub(crate) fn noise_features(noise: Option<&NoiseFunction>, data: &TrainingData) -> Vec<f64> {
+    noise.map_or_else(Vec::new, |f| f.feature_matrix(data.rows()))
+}
+
 /// Full (σf, ℓ, σn) value and gradient of L from the pieces at s = σf².
+/// The layout is (ln σf, η…, ln σn, v…), v the noise-function weights.
 pub(crate) fn full_value_grad(core: &CoreEval, s: f64) -> (f64, Vec<f64>) {
     let gc = core.grad_c_at(s);
-    let k = gc.len() - 1;
+    let k = gc.len() - 1 - core.noise_params;
     let gs = core.grad_log_s(s);
-    let mut g = Vec::with_capacity(k + 2);
+    let mut g = Vec::with_capacity(gc.len() + 1);
     g.push(2.0 * gs - 2.0 * gc[k]);
     g.extend_from_slice(&gc[..k]);
     g.push(2.0 * gc[k]);
+    g.extend_from_slice(&gc[k + 1..]);
     (core.lml_at(s), g)
 }
 
@@ -227,6 +263,7 @@ struct Pending<F> {
     u: Vec<f64>,
     kernel: AnyKernel,
     lambda: f64,
+    v: Vec<f64>,
     /// σf² of the unprofiled layout (the profiled one uses s*).
     s: Option<f64>,
     f: f64,
@@ -250,19 +287,25 @@ impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
         self.pending = None;
         let k = self.kernel0.n_params();
         let mut kernel = self.kernel0.clone();
-        let (lambda, s) = if self.profiled {
+        // profiled u = [η, ln λ, v], full u = [ln σf, η, ln σn, v]
+        let (lambda, s, v) = if self.profiled {
             kernel.set_log_params(&u[..k]);
-            (u[k].exp(), None)
+            (u[k].exp(), None, u[k + 1..].to_vec())
         } else {
             kernel.set_log_params(&u[1..=k]);
-            ((2.0 * (u[k + 1] - u[0])).exp(), Some((2.0 * u[0]).exp()))
+            (
+                (2.0 * (u[k + 1] - u[0])).exp(),
+                Some((2.0 * u[0]).exp()),
+                u[k + 2..].to_vec(),
+            )
         };
-        let (core, factors) = self.problem.evaluate_value(&kernel, lambda)?;
+        let (core, factors) = self.problem.evaluate_value(&kernel, lambda, &v)?;
         let f = -core.lml_at(s.unwrap_or_else(|| core.s_opt()));
         self.pending = Some(Pending {
             u: u.to_vec(),
             kernel,
             lambda,
+            v,
             s,
             f,
             core,
@@ -276,6 +319,7 @@ impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
             u,
             kernel,
             lambda,
+            v,
             s,
             f,
             mut core,
@@ -285,7 +329,7 @@ impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
             .take()
             .expect("the gradient is asked for after a value");
         self.problem
-            .complete_gradient(&kernel, lambda, &mut core, factors.as_ref())?;
+            .complete_gradient(&kernel, lambda, &v, &mut core, factors.as_ref())?;
         let g: Vec<f64> = match s {
             None => core.grad_c_at(core.s_opt()),
             Some(s) => full_value_grad(&core, s).1,
@@ -322,6 +366,8 @@ fn optimize<P: Likelihood>(
         let mut hi: Vec<f64> = bounds.log_l.iter().map(|b| b.1).collect();
         lo.push(2.0 * (bounds.log_sn.0 - bounds.log_sf.1));
         hi.push(2.0 * (bounds.log_sn.1 - bounds.log_sf.0));
+        lo.extend(bounds.noise.iter().map(|b| b.0));
+        hi.extend(bounds.noise.iter().map(|b| b.1));
         (lo, hi)
     } else {
         full_bounds(bounds)
@@ -331,6 +377,7 @@ fn optimize<P: Likelihood>(
         if profiled {
             let mut u = eta;
             u.push(2.0 * (h.sigma_n.ln() - h.sigma_f.ln()));
+            u.extend_from_slice(h.noise_weights());
             u
         } else {
             full_u(h)
@@ -412,16 +459,20 @@ fn optimize<P: Likelihood>(
                 kern.set_log_params(&best.x[..k]);
                 // with the gradient: sparse methods then use the same (stationary) q as the
                 // search did
-                problem.evaluate(&kern, lambda, true, false)?.0.s_opt()
+                problem
+                    .evaluate(&kern, lambda, &best.x[k + 1..], true, false)?
+                    .0
+                    .s_opt()
             }
         };
         Hyperparameters {
             sigma_f: s.sqrt(),
             length_scale: best.x[..k].iter().map(|e| e.exp()).collect(),
             sigma_n: (lambda * s).sqrt(),
+            noise: with_weights(init.noise.as_ref(), &best.x[k + 1..]),
         }
     } else {
-        from_full_u(&best.x, k)
+        from_full_u(&best.x, k, init.noise.as_ref())
     };
     if profiled {
         // Enforce the σf / σn bounds by a short unprofiled continuation if violated.
@@ -443,7 +494,7 @@ fn optimize<P: Likelihood>(
             let cont = optimize(
                 problem,
                 kernel0,
-                &from_full_u(&clamped, k),
+                &from_full_u(&clamped, k, init.noise.as_ref()),
                 bounds,
                 &p2,
                 &[],
@@ -487,6 +538,8 @@ fn full_bounds(b: &LogBounds) -> (Vec<f64>, Vec<f64>) {
     hi.extend(b.log_l.iter().map(|x| x.1));
     lo.push(b.log_sn.0);
     hi.push(b.log_sn.1);
+    lo.extend(b.noise.iter().map(|x| x.0));
+    hi.extend(b.noise.iter().map(|x| x.1));
     (lo, hi)
 }
 
@@ -494,14 +547,24 @@ fn full_u(h: &Hyperparameters) -> Vec<f64> {
     let mut u = vec![h.sigma_f.ln()];
     u.extend(h.length_scale.iter().map(|l| l.ln()));
     u.push(h.sigma_n.ln());
+    u.extend_from_slice(h.noise_weights());
     u
 }
 
-fn from_full_u(u: &[f64], k: usize) -> Hyperparameters {
+/// The noise function `template` with the weights `w` (`None` without a template).
+fn with_weights(template: Option<&NoiseFunction>, w: &[f64]) -> Option<NoiseFunction> {
+    template.map(|t| NoiseFunction {
+        weights: w.to_vec(),
+        ..t.clone()
+    })
+}
+
+fn from_full_u(u: &[f64], k: usize, noise: Option<&NoiseFunction>) -> Hyperparameters {
     Hyperparameters {
         sigma_f: u[0].exp(),
         length_scale: u[1..=k].iter().map(|e| e.exp()).collect(),
         sigma_n: u[k + 1].exp(),
+        noise: with_weights(noise, &u[k + 2..]),
     }
 }
 
@@ -545,6 +608,9 @@ pub(crate) fn make_kernel(params: &GpParams, h: &Hyperparameters, dim: usize) ->
             expected: need,
             actual: h.length_scale.len(),
         });
+    }
+    if let Some(f) = &h.noise {
+        f.check(dim)?;
     }
     AnyKernel::new(params.kernel, &h.length_scale)
 }
@@ -596,8 +662,13 @@ fn choose_hyperparameters<P: Likelihood>(
     warm: Option<&P>,
     observer: &mut dyn FitObserver,
 ) -> Result<Chosen<P::Factors>> {
-    let defaults = default_initial(data, params)?;
+    let template = noise_template(params, data);
+    let mut defaults = default_initial(data, params)?;
+    defaults.noise = template.clone();
     if let Some(h) = &params.fixed {
+        let mut h = h.clone();
+        h.noise = template;
+        let h = &h;
         make_kernel(params, h, data.dim())?;
         if h.sigma_n / h.sigma_f < DUPLICATE_NOISE_RATIO
             && let Some((first, second)) = data.first_duplicate()
@@ -631,8 +702,15 @@ fn choose_hyperparameters<P: Likelihood>(
         });
     }
     let mut init = params.initial.clone().unwrap_or_else(|| defaults.clone());
+    init.noise = template;
     let kernel0 = make_kernel(params, &init, data.dim())?;
-    let bounds = LogBounds::new(&params.bounds, &defaults.length_scale, data.y_std());
+    let n_weights = init.noise_weights().len();
+    let bounds = LogBounds::new(
+        &params.bounds,
+        &defaults.length_scale,
+        data.y_std(),
+        n_weights,
+    );
     let mut warm_points = 0;
     let mut warm_evaluations = 0;
     let mut history = Vec::new();

@@ -32,6 +32,7 @@ pub fn check_fd_within(
             sigma_f: u[0].exp(),
             length_scale: u[1..=k].iter().map(|e| e.exp()).collect(),
             sigma_n: u[k + 1].exp(),
+            noise: None,
         };
         p.log_marginal_likelihood(data, &hh).unwrap().value
     };
@@ -60,6 +61,7 @@ fn hyper(kernel: KernelKind, d: usize) -> Hyperparameters {
         sigma_f: 0.9,
         length_scale,
         sigma_n: 0.2,
+        noise: None,
     }
 }
 

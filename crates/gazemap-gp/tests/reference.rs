@@ -20,6 +20,7 @@ fn check_cases(data: &Value, cases: &Value) {
             sigma_f: case["sigma_f"].as_f64().unwrap(),
             length_scale: vec_f64(&case["length_scale"]),
             sigma_n: case["sigma_n"].as_f64().unwrap(),
+            noise: None,
         };
         let name = format!("{kernel:?}/{basis:?}/{beta:?}");
         let params = GpParams::new()

@@ -4,6 +4,7 @@ mod util;
 
 mod bad_input;
 mod gradients;
+mod heteroscedastic;
 mod observer;
 mod reference;
 mod serialization;

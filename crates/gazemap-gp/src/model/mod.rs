@@ -11,8 +11,11 @@
 //! mean       = h(x*)ᵀβ + ρ*ᵀw
 //! v          = L⁻¹ρ*                           (L: the `l` factor)
 //! var_latent = s·(1 − |v|² + |L_B⁻¹v|² + |L_A⁻¹(h* − Gᵀv)|²)
-//! var        = var_latent + σn²
+//! var        = var_latent + σn²(x*)
 //! ```
+//!
+//! with σn²(x*) = σn² for one noise level, σn²·exp(wᵀψ(x*)) with an input-dependent noise
+//! function ([`crate::noise`]).
 //!
 //! where the L_B term is present only for FITC / VFE and the L_A term only for marginalized β.
 //! Round-off can make 1 − |v|² + … slightly negative far inside the data; the latent variance
@@ -255,8 +258,11 @@ impl GpModel {
                 self.predictor
                     .predict_block(Rows::new(&x[start * d..end * d], d), hb, (mc, vc));
             });
-        let noise = self.predictor.noise_var;
-        let var = var_latent.iter().map(|v| v + noise).collect();
+        let var = var_latent
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + self.predictor.noise_var_at(&x[i * d..(i + 1) * d]))
+            .collect();
         Prediction {
             mean,
             var_latent,
@@ -290,7 +296,7 @@ impl GpModel {
         Ok(PointPrediction {
             mean: m[0],
             var_latent: v[0],
-            var: v[0] + self.predictor.noise_var,
+            var: v[0] + self.predictor.noise_var_at(x),
         })
     }
 }

@@ -25,6 +25,8 @@ pub(crate) struct Predictor {
     pub weights: Vec<f64>,
     pub sigma_f2: f64,
     pub noise_var: f64,
+    /// The input-dependent noise: the noise variance at x is `noise_var`·exp(wᵀψ(x)).
+    pub noise: Option<crate::noise::NoiseFunction>,
     pub basis: Basis,
     pub beta: Vec<f64>,
     /// m×m lower factor L.
@@ -45,6 +47,13 @@ impl Predictor {
     }
     pub(super) fn p(&self) -> usize {
         self.beta.len()
+    }
+    /// The noise variance at the point `x`.
+    pub(super) fn noise_var_at(&self, x: &[f64]) -> f64 {
+        match &self.noise {
+            Some(f) => self.noise_var * f.multiplier(x),
+            None => self.noise_var,
+        }
     }
 
     /// Checks that the factors have the shapes of m centres and p basis functions (a model

@@ -1,6 +1,12 @@
 //! Versioned serialization of a [`GpModel`] to JSON and to compact binary (postcard followed
 //! by a CRC-32), as strings and bytes, never files; decoding validates every field (finite
 //! numbers, consistent shapes, factors with a positive diagonal).
+//!
+//! **Versions.** 3 adds the input-dependent noise function (`noise`, the last field; `null`
+//! for one noise level). Version-2 files still load, as homoscedastic models: in JSON the
+//! missing key defaults to none; in postcard, where fields have no names, a version-2 payload
+//! is exactly a version-3 payload without the final `Option` tag, so the tag of `None` (one
+//! zero byte) is appended before decoding.
 
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -12,7 +18,10 @@ use crate::kernel::{AnyKernel, KernelKind};
 use crate::params::{BetaMode, Hyperparameters, Method};
 
 /// Version of the serialized model layout written by this build.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
+
+/// The oldest layout this build reads (version 2: no noise function).
+const OLDEST_READABLE_VERSION: u32 = 2;
 
 impl GpModel {
     /// Serializes to JSON (see [`GpModel::from_json`]). Floats round-trip exactly.
@@ -56,7 +65,17 @@ impl GpModel {
                  corrupted or truncated, or was written before checksums (re-fit it)"
             )));
         }
-        let w: Wire = postcard::from_bytes(payload).map_err(|e| decode(e.to_string()))?;
+        // The version is the payload's first field (a varint).
+        let (version, _) = postcard::take_from_bytes::<u32>(payload)
+            .map_err(|e| decode(format!("no format version: {e}")))?;
+        let w: Wire = if version == OLDEST_READABLE_VERSION {
+            let mut padded = payload.to_vec();
+            padded.push(0); // `noise: None`
+            postcard::from_bytes(&padded)
+        } else {
+            postcard::from_bytes(payload)
+        }
+        .map_err(|e| decode(e.to_string()))?;
         w.try_into()
     }
 }
@@ -187,6 +206,9 @@ struct Wire {
     log_marginal_likelihood: f64,
     fit: FitReport,
     predictor: WirePredictor,
+    /// The input-dependent noise function (format version 3; absent = one noise level).
+    #[serde(default)]
+    noise: Option<crate::noise::NoiseFunction>,
 }
 
 impl From<&GpModel> for Wire {
@@ -216,6 +238,7 @@ impl From<&GpModel> for Wire {
                 marginal_g: pr.marginal.as_ref().map(|(g, _)| to_vec(g.as_ref())),
                 marginal_l_a: pr.marginal.as_ref().map(|(_, l)| to_vec(l.as_ref())),
             },
+            noise: m.hyper.noise.clone(),
         }
     }
 }
@@ -223,7 +246,7 @@ impl From<&GpModel> for Wire {
 impl TryFrom<Wire> for GpModel {
     type Error = GpError;
     fn try_from(w: Wire) -> Result<Self> {
-        if w.format_version != FORMAT_VERSION {
+        if !(OLDEST_READABLE_VERSION..=FORMAT_VERSION).contains(&w.format_version) {
             return Err(GpError::FormatVersion {
                 found: w.format_version,
                 supported: FORMAT_VERSION,
@@ -233,8 +256,15 @@ impl TryFrom<Wire> for GpModel {
             sigma_f: w.hyperparameters.sigma_f,
             length_scale: w.hyperparameters.length_scale,
             sigma_n: w.hyperparameters.sigma_n,
+            noise: w.noise,
         };
         hyper.check(true)?;
+        if let Some(f) = &hyper.noise {
+            f.check(w.predictor.dim).map_err(|e| GpError::Decode {
+                format: "model",
+                message: format!("the noise function: {e}"),
+            })?;
+        }
         let kernel = AnyKernel::new(w.kernel, &hyper.length_scale)?;
         let wp = w.predictor;
         let m = wp.weights.len();
@@ -310,6 +340,7 @@ impl TryFrom<Wire> for GpModel {
             weights: wp.weights,
             sigma_f2: hyper.sigma_f * hyper.sigma_f,
             noise_var: hyper.sigma_n * hyper.sigma_n,
+            noise: hyper.noise.clone(),
             basis: w.basis,
             beta: w.beta,
             l: unpack_factor(&wp.l, m)?,

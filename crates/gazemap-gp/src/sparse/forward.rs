@@ -64,7 +64,7 @@ pub(super) fn solve_llt(l: MatRef<'_, f64>, mut b: faer::MatMut<'_, f64>) {
 
 impl SparseProblem<'_> {
     /// Streams the rows in chunks (reduced in chunk order) and blocks, given L_m.
-    fn forward<K: Kernel>(&self, kernel: &K, lambda: f64, l_m: MatRef<'_, f64>) -> Forward {
+    fn forward<K: Kernel>(&self, kernel: &K, lam_pt: &[f64], l_m: MatRef<'_, f64>) -> Forward {
         let m = self.m();
         let p = self.p();
         let q = p + 1;
@@ -85,7 +85,13 @@ impl SparseProblem<'_> {
                     let mut vb = v.as_mut().subcols_mut(0, b);
                     let lam = &mut lam[..b];
                     self.block_corr(kernel, start, rb.as_mut());
-                    self.whiten(lambda, l_m, rb.as_ref(), vb.as_mut(), lam);
+                    self.whiten(
+                        &lam_pt[start..start + b],
+                        l_m,
+                        rb.as_ref(),
+                        vb.as_mut(),
+                        lam,
+                    );
                     for (i, &li) in lam.iter().enumerate() {
                         for k in 0..p {
                             hy[(i, k)] = self.h[(start + i, k)];
@@ -146,10 +152,12 @@ impl SparseProblem<'_> {
         &self,
         kernel: &K,
         lambda: f64,
+        v: &[f64],
         grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<SparseFactors>)> {
         let n = self.n();
+        let lam_pt = crate::noise::point_ratios(lambda, self.psi, n, v);
         let m = self.m();
         let p = self.p();
         let (l_m, jitter) = linalg::cholesky_with_jitter(m, 1.0, Par::Seq, |mut a, jit| {
@@ -158,7 +166,7 @@ impl SparseProblem<'_> {
                 a[(i, i)] += jit;
             }
         })?;
-        let fw = self.forward(kernel, lambda, l_m.as_ref());
+        let fw = self.forward(kernel, &lam_pt, l_m.as_ref());
         // tr(K_m⁻¹Φ) = tr(B̂ − I) = ‖A‖²_F.
         let tr_km_phi = trace(fw.aat.as_ref());
         let mut l_b = Mat::from_fn(m, m, |i, j| fw.aat[(i, j)] + if i == j { 1.0 } else { 0.0 });
@@ -203,10 +211,13 @@ impl SparseProblem<'_> {
         solve_upper_triangular_in_place(l_m.as_ref().transpose(), gamma.as_mut(), Par::Seq);
         let gamma: Vec<f64> = gamma.col_as_slice(0).to_vec();
         // VFE trace term P = (n − tr(K_m⁻¹ R_mn R_nm))/(2λ) = (n − λ tr(K_m⁻¹Φ))/(2λ).
+        // Per-point noise: Σᵢ(1 − Qᵢᵢ)/(2λᵢ) = (Σᵢ 1/λᵢ − tr(K_m⁻¹Φ))/2.
         let penalty = if self.fitc {
             0.0
-        } else {
+        } else if v.is_empty() {
             (n as f64 - lambda * tr_km_phi) / (2.0 * lambda)
+        } else {
+            0.5 * (lam_pt.iter().map(|l| l.recip()).sum::<f64>() - tr_km_phi)
         };
         if !qv.is_finite() || !half_logdet_c.is_finite() || qv <= 0.0 {
             return Err(GpError::NonFiniteObjective {
@@ -242,11 +253,14 @@ impl SparseProblem<'_> {
             grad_b: Vec::new(),
             penalty,
             factors: None,
+            noise_params: v.len(),
         };
         if grad {
             let g = self.gradient(&Backward {
                 kernel,
                 lambda,
+                lam_pt: &lam_pt,
+                noise_params: v.len(),
                 l_m: l_m.as_ref(),
                 l_b: l_b.as_ref(),
                 fw: &fw,

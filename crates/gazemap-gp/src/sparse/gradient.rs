@@ -18,6 +18,10 @@ use crate::linalg;
 pub(super) struct Backward<'a, K> {
     pub kernel: &'a K,
     pub lambda: f64,
+    /// The per-point noise ratios λᵢ (n).
+    pub lam_pt: &'a [f64],
+    /// Number K of noise-function weights (0: homoscedastic, the scalar-λ sums).
+    pub noise_params: usize,
     pub l_m: MatRef<'a, f64>,
     pub l_b: MatRef<'a, f64>,
     pub fw: &'a Forward,
@@ -46,6 +50,9 @@ struct Back {
     /// Σ cᵢ WᵢWᵢᵀ split into its 1/s part and the rest (FITC only; 0×0 otherwise).
     wcw_a: Mat<f64>,
     wcw_b: Mat<f64>,
+    /// Heteroscedastic noise: Σᵢ (1, ψᵢ)·(∂L/∂ln λᵢ), its 1/s part and the rest (1 + K each).
+    noise_a: Vec<f64>,
+    noise_b: Vec<f64>,
 }
 
 /// Σᵢⱼ AᵢⱼBᵢⱼ of two matrices of one shape.
@@ -67,6 +74,18 @@ fn frobenius_dot(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
 }
 
 impl SparseProblem<'_> {
+    /// Adds point `row`'s ∂L/∂ln λᵢ = `ga`/s + `gb` to the (ln λ, v) sums of `bk`.
+    fn add_noise_terms(&self, bk: &mut Back, row: usize, ga: f64, gb: f64) {
+        let n = self.n();
+        bk.noise_a[0] += ga;
+        bk.noise_b[0] += gb;
+        for k in 1..bk.noise_a.len() {
+            let psi = self.psi[(k - 1) * n + row];
+            bk.noise_a[k] += ga * psi;
+            bk.noise_b[k] += gb * psi;
+        }
+    }
+
     /// The gradient of L = −q/(2s) − … − P as ∂L/∂θ = A/s + B over (η…, ln λ), and
     /// Σ Λᵢαᵢ² (see [`super`]). Each "½uᵀ∂C̃u" term (u = α with weight 1/s; for
     /// marginal β the columns tₖ of T = C̃⁻¹H L_A⁻ᵀ with weight 1, from −½ ln|HᵀC̃⁻¹H|)
@@ -75,6 +94,8 @@ impl SparseProblem<'_> {
         let Backward {
             kernel,
             lambda,
+            lam_pt,
+            noise_params,
             l_m,
             l_b,
             fw,
@@ -112,6 +133,9 @@ impl SparseProblem<'_> {
             .into_par_iter()
             .map(|(lo, hi)| {
                 let fitc_m = if self.fitc { m } else { 0 };
+                let hetero = noise_params > 0;
+                // V and U = B̂⁻¹V per block: FITC, and VFE with per-point noise (dᵢ, Qᵢᵢ).
+                let vm = if self.fitc || hetero { m } else { 0 };
                 let mut bk = Back {
                     a: vec![0.0; np],
                     b: vec![0.0; np],
@@ -121,13 +145,15 @@ impl SparseProblem<'_> {
                     sum_d: 0.0,
                     wcw_a: Mat::zeros(fitc_m, fitc_m),
                     wcw_b: Mat::zeros(fitc_m, fitc_m),
+                    noise_a: vec![0.0; 1 + noise_params],
+                    noise_b: vec![0.0; 1 + noise_params],
                 };
                 let mut r = Mat::<f64>::zeros(BLOCK, m);
                 let mut dr: Vec<Mat<f64>> = (0..np).map(|_| Mat::zeros(BLOCK, m)).collect();
                 let mut ga = Mat::<f64>::zeros(BLOCK, m);
                 let mut gb = Mat::<f64>::zeros(BLOCK, m);
-                let mut v = Mat::<f64>::zeros(fitc_m, BLOCK);
-                let mut u = Mat::<f64>::zeros(fitc_m, BLOCK);
+                let mut v = Mat::<f64>::zeros(vm, BLOCK);
+                let mut u = Mat::<f64>::zeros(vm, BLOCK);
                 let mut cw = Mat::<f64>::zeros(fitc_m, BLOCK);
                 let mut rg = Mat::<f64>::zeros(BLOCK, 1);
                 let mut tt = Mat::<f64>::zeros(BLOCK, pm);
@@ -147,10 +173,11 @@ impl SparseProblem<'_> {
                         &mut gtmp,
                     );
                     let rb = r.as_ref().subrows(0, b);
-                    if self.fitc {
-                        self.whiten(lambda, l_m, rb, v.as_mut().subcols_mut(0, b), lam);
+                    let lam_blk = &lam_pt[start..start + b];
+                    if self.fitc || hetero {
+                        self.whiten(lam_blk, l_m, rb, v.as_mut().subcols_mut(0, b), lam);
                     } else {
-                        lam.fill(lambda);
+                        lam.copy_from_slice(lam_blk);
                     }
                     // α_i = (r_i − R_i γ)/Λ_i
                     let mut rgb = rg.as_mut().subrows_mut(0, b);
@@ -213,6 +240,12 @@ impl SparseProblem<'_> {
                             let t2: f64 = (0..pm).map(|k| ttb[(i, k)] * ttb[(i, k)]).sum();
                             ca[i] = -alpha[i] * alpha[i];
                             cb[i] = d - t2;
+                            if hetero {
+                                let li = lam_blk[i];
+                                let ga = 0.5 * li * alpha[i] * alpha[i];
+                                let gb = 0.5 * li * (t2 - d);
+                                self.add_noise_terms(&mut bk, start + i, ga, gb);
+                            }
                         }
                         solve_upper_triangular_in_place(l_m.transpose(), vb.as_mut(), Par::Seq);
                         solve_upper_triangular_in_place(l_m.transpose(), ub.as_mut(), Par::Seq);
@@ -243,6 +276,35 @@ impl SparseProblem<'_> {
                     } else {
                         let t = t_vfe.as_ref().expect("VFE");
                         matmul(gbb.as_mut(), Accum::Replace, rb, t.as_ref(), 1.0, Par::Seq);
+                        if hetero {
+                            // rows scaled by λ/λᵢ; per-point dᵢ = 1/λᵢ − VᵢᵀB̂⁻¹Vᵢ/λᵢ² and
+                            // Qᵢᵢ = ‖Vᵢ‖² for ∂L/∂ln λᵢ.
+                            let vb = v.as_ref().subcols(0, b);
+                            let mut ub = u.as_mut().subcols_mut(0, b);
+                            matmul(
+                                ub.as_mut(),
+                                Accum::Replace,
+                                bhat_inv.as_ref(),
+                                vb,
+                                1.0,
+                                Par::Seq,
+                            );
+                            for i in 0..b {
+                                let li = lam[i];
+                                let sc = lambda / li;
+                                gbb.as_mut().row_mut(i).iter_mut().for_each(|x| *x *= sc);
+                                let (mut rbr, mut q) = (0.0, 0.0);
+                                for (x, y) in vb.col(i).iter().zip(ub.as_ref().col(i).iter()) {
+                                    rbr += x * y;
+                                    q += x * x;
+                                }
+                                let d = 1.0 / li - rbr / (li * li);
+                                let t2: f64 = (0..pm).map(|k| ttb[(i, k)] * ttb[(i, k)]).sum();
+                                let ga = 0.5 * li * alpha[i] * alpha[i];
+                                let gb = 0.5 * li * (t2 - d) + (1.0 - q) / (2.0 * li);
+                                self.add_noise_terms(&mut bk, start + i, ga, gb);
+                            }
+                        }
                     }
                     if let Some(wt) = &w_t {
                         // Σₖ tₖ wₖᵀ
@@ -267,6 +329,8 @@ impl SparseProblem<'_> {
             .collect();
         let mut a = vec![0.0; np + 1];
         let mut bsum = vec![0.0; np + 1];
+        let mut noise_a = vec![0.0; 1 + noise_params];
+        let mut noise_b = vec![0.0; 1 + noise_params];
         let (mut sum_alpha2, mut sum_lam_alpha2, mut sum_t2, mut sum_d) = (0.0, 0.0, 0.0, 0.0);
         let mut wcw_a = Mat::<f64>::zeros(m, m);
         let mut wcw_b = Mat::<f64>::zeros(m, m);
@@ -279,6 +343,12 @@ impl SparseProblem<'_> {
             sum_lam_alpha2 += bk.sum_lam_alpha2;
             sum_t2 += bk.sum_t2;
             sum_d += bk.sum_d;
+            for (acc, x) in noise_a.iter_mut().zip(&bk.noise_a) {
+                *acc += x;
+            }
+            for (acc, x) in noise_b.iter_mut().zip(&bk.noise_b) {
+                *acc += x;
+            }
             if self.fitc {
                 wcw_a += &bk.wcw_a;
                 wcw_b += &bk.wcw_b;
@@ -314,8 +384,16 @@ impl SparseProblem<'_> {
                 }
             }
         }
-        a[np] = 0.5 * lambda * sum_alpha2;
-        bsum[np] = 0.5 * lambda * (sum_t2 - sum_d) + penalty;
+        if noise_params == 0 {
+            a[np] = 0.5 * lambda * sum_alpha2;
+            bsum[np] = 0.5 * lambda * (sum_t2 - sum_d) + penalty;
+        } else {
+            // per point: the penalty's share is in noise_b already
+            a.truncate(np);
+            bsum.truncate(np);
+            a.extend(noise_a);
+            bsum.extend(noise_b);
+        }
         Gradient {
             a,
             b: bsum,

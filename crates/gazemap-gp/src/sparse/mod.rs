@@ -11,12 +11,18 @@
 //! Q = R_nm K_m⁻¹ R_mn):
 //!
 //! ```text
-//! C̃ = Q + Λ,   Λ = λI (VFE)   or   Λᵢ = λ + 1 − Qᵢᵢ (FITC)
+//! C̃ = Q + Λ,   Λᵢ = λᵢ (VFE)   or   Λᵢ = λᵢ + 1 − Qᵢᵢ (FITC),   λᵢ = λ·exp(vᵀψᵢ)
 //! V = L_m⁻¹ R_mn,  A = V Λ^{-1/2}  (per row block),   B̂ = I + A Aᵀ = L_B L_Bᵀ
 //! B = K_m + R_mn Λ⁻¹ R_nm = L_m B̂ L_mᵀ
 //! ln|C̃| = ln|B̂| + Σ ln Λᵢ,   uᵀC̃⁻¹v = uᵀΛ⁻¹v − (V Λ⁻¹u)ᵀ B̂⁻¹ (V Λ⁻¹v)
-//! VFE bound: L_VFE = ln N(y | Hβ, s·C̃) − Σᵢ(1 − Qᵢᵢ)/(2λ)
+//! VFE bound: L_VFE = ln N(y | Hβ, s·C̃) − Σᵢ(1 − Qᵢᵢ)/(2λᵢ)
 //! ```
+//!
+//! λᵢ is the noise ratio of point i: λ for one noise level, λ·exp(vᵀψ(xᵢ)) with an
+//! input-dependent noise function ([`crate::noise`]; Titsias's bound with the per-point noise
+//! Λ = diag(σn²(xᵢ)), still PD by construction through A = V Λ^{-1/2}). The gradient in ln λ
+//! and v is Σᵢ (1, ψᵢ)·∂L/∂ln λᵢ with ∂L/∂ln λᵢ = λᵢ(αᵢ²/s − dᵢ + ‖tᵢ‖²)/2 (+ (1 − Qᵢᵢ)/(2λᵢ)
+//! for VFE, from the trace term); the VFE G_nm row i is scaled by λ/λᵢ.
 //!
 //! **Definiteness.** B̂ is accumulated as I plus a sum of A_blk A_blkᵀ over the row blocks, so it
 //! is positive definite by construction however ill-conditioned K_m is (GPflow's SGPR/FITC
@@ -56,7 +62,9 @@ use crate::linalg::Rows;
 use crate::model::{GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver};
 use crate::params::{BetaMode, GpParams, Method};
-use crate::search::{Fitted, Likelihood, fit_likelihood, warm_start_subset};
+use crate::search::{
+    Fitted, Likelihood, fit_likelihood, noise_features, noise_template, warm_start_subset,
+};
 
 pub(crate) use inducing::inducing_points;
 pub use inducing::kmeans_pp;
@@ -79,6 +87,8 @@ pub(crate) struct SparseProblem<'a> {
     pub fitc: bool,
     /// Plug-in or marginal β (marginal only matters with a basis).
     pub beta_mode: BetaMode,
+    /// The noise features ψ(xᵢ), n×K column-major (K = 0: homoscedastic).
+    pub psi: &'a [f64],
 }
 
 /// What a sparse model predicts from: L_m, L_B and the weights γ.
@@ -101,8 +111,10 @@ impl<'a> SparseProblem<'a> {
         h: &'a [f64],
         p: usize,
         z: &'a [f64],
+        psi: &'a [f64],
     ) -> Self {
         SparseProblem {
+            psi,
             x: data.rows(),
             xc: Cols::new(xt, data.dim()),
             y: data.y(),
@@ -163,10 +175,11 @@ impl<'a> SparseProblem<'a> {
         }
     }
 
-    /// V = L_m⁻¹R_blkᵀ (m×b, into `v`) and Λᵢ (into `lam`): λ (VFE) or λ + 1 − ‖Vᵢ‖² (FITC).
+    /// V = L_m⁻¹R_blkᵀ (m×b, into `v`) and Λᵢ (into `lam`) from the block's noise ratios
+    /// λᵢ (`lam_pt`): λᵢ (VFE) or λᵢ + 1 − ‖Vᵢ‖² (FITC).
     fn whiten(
         &self,
-        lambda: f64,
+        lam_pt: &[f64],
         l_m: MatRef<'_, f64>,
         r: MatRef<'_, f64>,
         mut v: MatMut<'_, f64>,
@@ -174,14 +187,14 @@ impl<'a> SparseProblem<'a> {
     ) {
         v.copy_from(r.transpose());
         faer::linalg::triangular_solve::solve_lower_triangular_in_place(l_m, v.as_mut(), Par::Seq);
+        lam.copy_from_slice(lam_pt);
         if !self.fitc {
-            lam.fill(lambda);
             return;
         }
         for (i, li) in lam.iter_mut().enumerate() {
             let q = v.as_ref().col(i).squared_norm_l2();
-            // Qᵢᵢ ≤ 1 up to round-off; keep Λᵢ ≥ λ.
-            *li = lambda + (1.0 - q).max(0.0);
+            // Qᵢᵢ ≤ 1 up to round-off; keep Λᵢ ≥ λᵢ.
+            *li += (1.0 - q).max(0.0);
         }
     }
 
@@ -229,10 +242,11 @@ impl Likelihood for SparseProblem<'_> {
         &self,
         kernel: &AnyKernel,
         lambda: f64,
+        v: &[f64],
         grad: bool,
         factors: bool,
     ) -> Result<(CoreEval, Option<SparseFactors>)> {
-        self.eval(kernel, lambda, grad, factors)
+        self.eval(kernel, lambda, v, grad, factors)
     }
 }
 
@@ -242,12 +256,14 @@ pub(crate) fn evaluate_at(
     data: &TrainingData,
     kernel: &AnyKernel,
     lambda: f64,
+    psi: &[f64],
+    v: &[f64],
 ) -> Result<CoreEval> {
     let (h, p) = data.design(params.basis)?;
     let z = inducing_points(params, data)?;
     let xt = to_columns(data.x_rows(), data.dim());
-    let prob = SparseProblem::new(params, data, &xt, &h, p, &z);
-    Ok(prob.eval(kernel, lambda, true, false)?.0)
+    let prob = SparseProblem::new(params, data, &xt, &h, p, &z, psi);
+    Ok(prob.eval(kernel, lambda, v, true, false)?.0)
 }
 
 /// Fits FITC or VFE.
@@ -260,18 +276,22 @@ pub(crate) fn fit_sparse(
     observer.on_event(&FitEvent::Stage("inducing points"));
     let z = inducing_points(params, data)?;
     let xt = to_columns(data.x_rows(), data.dim());
-    let prob = SparseProblem::new(params, data, &xt, &h, p, &z);
+    let template = noise_template(params, data);
+    let psi = noise_features(template.as_ref(), data);
+    let prob = SparseProblem::new(params, data, &xt, &h, p, &z, &psi);
     // Warm start: the same inducing points, a subset of the rows.
     let sub = warm_start_subset(params, data, Some(prob.m()));
     // A subset whose design the basis rejects (e.g. a column constant on the subset only)
     // just means no warm start.
     let sub_design = sub.as_ref().and_then(|d| d.design(params.basis).ok());
     let sub_xt = sub.as_ref().map(|d| to_columns(d.x_rows(), d.dim()));
+    let sub_psi = sub.as_ref().map(|d| noise_features(template.as_ref(), d));
     let sub_prob = sub
         .as_ref()
         .zip(sub_design.as_ref())
         .zip(sub_xt.as_ref())
-        .map(|((d, (h, p)), xt)| SparseProblem::new(params, d, xt, h, *p, &z));
+        .zip(sub_psi.as_ref())
+        .map(|(((d, (h, p)), xt), psi)| SparseProblem::new(params, d, xt, h, *p, &z, psi));
     let Fitted {
         hyper,
         kernel,
@@ -294,6 +314,7 @@ pub(crate) fn fit_sparse(
         weights: gamma,
         sigma_f2: s,
         noise_var: hyper.sigma_n * hyper.sigma_n,
+        noise: hyper.noise.clone(),
         basis: params.basis,
         beta: core.beta.clone(),
         l: l_m,
