@@ -20,8 +20,8 @@ use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
 use gazemap_study::pose_norm::PoseNormalization;
 use gazemap_study::{
-    Config, EvaluationOptions, GazeModelParams, Preset, RegionKind, SparseMethod, TrainSample,
-    figure, report, simulate,
+    Config, EvaluationOptions, GazeModelParams, NoiseModel, Preset, RegionKind, SparseMethod,
+    TrainSample, figure, report, simulate,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -104,6 +104,24 @@ pub enum SparseArg {
     Vfe,
     /// FITC (Snelson & Ghahramani 2006).
     Fitc,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum NoiseArg {
+    /// One noise level per angle and phase (the paper's GP).
+    Homoscedastic,
+    /// Input-dependent noise: the log noise variance linear and quadratic in the normalized
+    /// head pose, fitted with the kernel (docs/model.md, issue 12).
+    Heteroscedastic,
+}
+
+impl From<NoiseArg> for NoiseModel {
+    fn from(n: NoiseArg) -> Self {
+        match n {
+            NoiseArg::Homoscedastic => NoiseModel::Homoscedastic,
+            NoiseArg::Heteroscedastic => NoiseModel::Heteroscedastic,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -245,6 +263,11 @@ pub struct ModelArgs {
     /// --preset calibrated: held-out scores per training driver (a seeded sample).
     #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().scores_per_driver)]
     pub calibration_scores: usize,
+    /// Noise of the GPs: one level per angle, or input-dependent (stored in the model file;
+    /// `predict` reads it from there).
+    #[arg(long, value_enum,
+          default_value_t = flag_of(GazeModelParams::default().noise).expect("a flag"))]
+    pub noise: NoiseArg,
 }
 
 impl ModelArgs {
@@ -262,6 +285,7 @@ impl ModelArgs {
             .subset_size(self.subset)
             .seed(self.model_seed)
             .pose_normalization(self.pose_normalization.into())
+            .noise(self.noise.into())
             .calibration(CalibrationOptions {
                 zones: self.calibration_zones.into(),
                 correlation: !self.no_correlation,

@@ -95,7 +95,9 @@ pub use error::StudyError;
 pub use evaluate::{
     EvalProgress, Evaluation, EvaluationOptions, Group, Split, TrainSample, evaluate,
 };
-pub use model::{GazeModel, GazeModelParams, Preset, SparseMethod, ValidGazeModelParams};
+pub use model::{
+    GazeModel, GazeModelParams, NoiseModel, Preset, SparseMethod, ValidGazeModelParams,
+};
 pub use normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, StatsFrames};
 pub use pose_norm::{PoseNormalization, RoadPoseEstimator};
 pub use region::{ConfidenceRegion, GazeDistribution, RegionKind};

@@ -24,6 +24,7 @@
 //! | `sparse` | `Vfe` | `Vfe`, `Fitc` | `Full`: approximation |
 //! | `inducing` | 128 | ≥ 8 | `Full`: inducing points |
 //! | `search_frames` | 6000 | ≥ 100 | `Full`: frames of the hyperparameter search (all if fewer) |
+//! | `noise` | `Homoscedastic` | `Homoscedastic`, `Heteroscedastic` | one noise level per angle, or ln σn²(x) quadratic in the normalized 6-D input, fitted with the kernel ([`NoiseModel`], `gazemap_gp::noise`) |
 
 use std::collections::BTreeMap;
 
@@ -32,7 +33,7 @@ use gazemap_geometry::GazeAngles;
 use gazemap_gp::faer::MatRef;
 use gazemap_gp::{
     ActiveSet, Basis, BetaMode, FitObserver, FitReport, GpModel, GpParams, Inducing, KernelKind,
-    Method,
+    Method, NoiseBasis,
 };
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -78,6 +79,30 @@ pub enum SparseMethod {
     Fitc,
 }
 
+/// The noise of each angle's GP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseModel {
+    /// One noise level σn per angle and phase (the paper's model).
+    #[default]
+    Homoscedastic,
+    /// Input-dependent noise: ln σn²(x) = ln σn² + wᵀψ(x), ψ linear and quadratic
+    /// ([`NoiseBasis::Quadratic`]) in the standardized normalized 6-D input, the 12 weights
+    /// fitted with the kernel hyperparameters by the same likelihood (the spread of the eyes
+    /// around the head grows with how far the driver turns).
+    Heteroscedastic,
+}
+
+impl NoiseModel {
+    /// The GP library's noise basis.
+    pub fn basis(self) -> NoiseBasis {
+        match self {
+            NoiseModel::Homoscedastic => NoiseBasis::Constant,
+            NoiseModel::Heteroscedastic => NoiseBasis::Quadratic,
+        }
+    }
+}
+
 /// Unchecked options of a gaze model (builder; see the module's parameter table).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GazeModelParams {
@@ -102,6 +127,9 @@ pub struct GazeModelParams {
     /// `Calibrated`: the conformal calibration (absent in older files: the defaults).
     #[serde(default)]
     pub calibration: crate::conformal::CalibrationOptions,
+    /// The noise of the GPs (absent in older files: homoscedastic).
+    #[serde(default)]
+    pub noise: NoiseModel,
 }
 
 impl Default for GazeModelParams {
@@ -123,7 +151,13 @@ impl GazeModelParams {
             search_frames: 6000,
             pose_normalization: PoseNormalization::Eq1,
             calibration: crate::conformal::CalibrationOptions::default(),
+            noise: NoiseModel::Homoscedastic,
         }
+    }
+    /// The noise of the GPs ([`NoiseModel`]).
+    pub fn noise(mut self, n: NoiseModel) -> Self {
+        self.noise = n;
+        self
     }
     /// Location and scale of the normalization ([`PoseNormalization`]).
     pub fn pose_normalization(mut self, m: PoseNormalization) -> Self {
@@ -242,6 +276,7 @@ impl ValidGazeModelParams {
             .basis(Basis::Linear)
             .kernel(KernelKind::SquaredExponential)
             .beta(BetaMode::Plugin)
+            .noise(self.0.noise.basis())
             .seed(seed);
         let p = &self.0;
         match p.preset {

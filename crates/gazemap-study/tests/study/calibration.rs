@@ -8,8 +8,8 @@ use gazemap_formats::{FrameRecord, Marker, MarkerSet, Phase, TableGroup};
 use gazemap_study::evaluate::{Group, GroupSource, TableGroups};
 use gazemap_study::region::RegionKind;
 use gazemap_study::{
-    Evaluation, EvaluationOptions, GazeModel, GazeModelParams, Normalization, PredictOptions,
-    Preset, StreamPredictor, StudyError, TrainSample, evaluate,
+    Evaluation, EvaluationOptions, GazeModel, GazeModelParams, NoiseModel, Normalization,
+    PredictOptions, Preset, StreamPredictor, StudyError, TrainSample, evaluate,
 };
 
 use crate::evaluation::{small_options, small_study};
@@ -219,4 +219,55 @@ fn a_renumbered_car_gives_the_same_table() {
         t[3], original.phases[0].table[3],
         "outside windshield unchanged"
     );
+}
+
+/// `--noise heteroscedastic`: each GP's log noise variance is quadratic in the normalized pose
+/// (12 weights fitted with the kernel), stored in the model file, and the predictive spread
+/// then varies with the pose by more than the latent variance does.
+#[test]
+fn heteroscedastic_noise_is_fitted_and_travels_in_the_model_file() {
+    let (records, markers) = small_study();
+    let parked: Vec<FrameRecord> = records
+        .iter()
+        .filter(|r| r.phase == Phase::Parked)
+        .cloned()
+        .collect();
+    let params = GazeModelParams::new(Preset::Calibrated)
+        .inducing(24)
+        .search_frames(800)
+        .noise(NoiseModel::Heteroscedastic)
+        .calibration(gazemap_study::conformal::CalibrationOptions {
+            inner_frames: 800,
+            scores_per_driver: 150,
+            ..Default::default()
+        })
+        .check()
+        .unwrap();
+    let model = params
+        .fit(parked.iter(), markers, &mut |_, _, _| {})
+        .unwrap();
+    assert_eq!(model.params().noise, NoiseModel::Heteroscedastic);
+    let phase = model.phase(Phase::Parked).unwrap();
+    for gp in [&phase.theta, &phase.phi] {
+        let f = gp
+            .hyperparameters()
+            .noise
+            .as_ref()
+            .expect("a noise function");
+        assert_eq!(f.weights.len(), 12);
+        assert!(f.weights.iter().any(|w| w.abs() > 1e-3), "{:?}", f.weights);
+        // The noise variance differs between the centre and a turned head.
+        let centre = f.center.clone();
+        let mut turned = centre.clone();
+        turned[3] += 2.0 * f.scale[3];
+        let h = gp.hyperparameters();
+        assert!(
+            (h.noise_var_at(&turned) / h.noise_var_at(&centre))
+                .ln()
+                .abs()
+                > 0.05
+        );
+    }
+    let back = GazeModel::from_bytes(&model.to_bytes()).unwrap();
+    assert_eq!(back, model);
 }
