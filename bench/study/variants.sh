@@ -3,7 +3,9 @@
 # (2018), held-out drivers, both phases: `full` (homoscedastic, independent angles), and the
 # `calibrated` preset with and without its parts (the rows of docs/model.md's comparison). Prints, per seed, Table I's test entries of every variant side by side with
 # the mean 95% region and the test NLPD (from each report.json), and the wall time of each
-# evaluation. Release build; seeded (study seed, model seed 0).
+# evaluation. Release build; seeded (study seed, model seed 0). The heteroscedastic rows
+# (`--noise heteroscedastic`, issue 12) are the last three variants. ONLY=REGEX runs only the
+# variants whose name matches (e.g. ONLY=heteroscedastic), SEEDS="2017" only one seed.
 #
 #   bench/study/variants.sh [OUT_DIR]
 set -euo pipefail
@@ -23,11 +25,15 @@ variants=(
   "calibrated, inner fits on every frame|--preset calibrated --calibration-frames 100000"
   "calibrated, no correlation|--preset calibrated --no-correlation"
   "calibrated, no conformal|--preset calibrated --no-conformal"
+  "calibrated, heteroscedastic|--preset calibrated --noise heteroscedastic"
+  "calibrated, heteroscedastic, no conformal|--preset calibrated --noise heteroscedastic --no-conformal"
+  "full, heteroscedastic|--preset full --noise heteroscedastic"
 )
 for seed in ${SEEDS:-2017 2018}; do
   "$GAZEMAP" simulate --seed "$seed" --out "$out/sim$seed" > /dev/null
   for v in "${variants[@]}"; do
     name="${v%%|*}"; flags="${v#*|}"
+    if [[ -n "${ONLY:-}" && ! "$name" =~ $ONLY ]]; then continue; fi
     dir="$out/seed$seed-$(echo "$name" | tr -c 'a-z0-9' '_')"
     t0=$(now)
     # shellcheck disable=SC2086

@@ -155,9 +155,10 @@ fn heteroscedastic_gradients_with_repeated_inducing_points_match_finite_differen
     }
 }
 
-/// With zero weights (ψ contributes nothing) the LML, its gradient and the predictions are the
-/// homoscedastic GP's at the same hyperparameters, for every method; and a constant basis
-/// fits exactly the homoscedastic model.
+/// With zero weights (ψ contributes nothing) the LML, its gradient and the predictions of the
+/// heteroscedastic code path are the homoscedastic GP's at the same hyperparameters, for every
+/// method. (The constant basis takes the homoscedastic path itself, which the scikit-learn
+/// references of `reference.rs` pin.)
 #[test]
 fn zero_weights_and_the_constant_basis_reduce_to_the_homoscedastic_gp() {
     let data = synthetic(60, 3, 0.1, 25);
@@ -198,19 +199,6 @@ fn zero_weights_and_the_constant_basis_reduce_to_the_homoscedastic_gp() {
         );
         assert_close(&format!("{what} mean"), &pb.mean, &pa.mean, 1e-10, 1e-12);
         assert_close(&format!("{what} var"), &pb.var, &pa.var, 1e-10, 1e-12);
-        // The constant basis is the homoscedastic GP, bit for bit.
-        let fa = a.fit(&data).unwrap();
-        let fc = base
-            .noise(NoiseBasis::Constant)
-            .check()
-            .unwrap()
-            .fit(&data)
-            .unwrap();
-        assert_eq!(fa.hyperparameters(), fc.hyperparameters(), "{what}");
-        assert_eq!(
-            fa.predict(xt.as_ref()).unwrap(),
-            fc.predict(xt.as_ref()).unwrap()
-        );
     }
 }
 
