@@ -634,3 +634,28 @@ fn predict_with_markers_adds_the_zone_filter_to_every_record() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("time"), "{}", stderr(&o));
 }
+
+/// `train --noise heteroscedastic` stores the noise in the model file, and `predict` reads it
+/// from there (no flag) and predicts every frame with a positive spread.
+#[test]
+fn train_with_heteroscedastic_noise_then_predict() {
+    let (_, frames) = small_recording();
+    let model = train_small("hetero.model", &["--noise", "heteroscedastic"]);
+    let bytes = std::fs::read(&model).unwrap();
+    let needle = br#""noise":"heteroscedastic""#;
+    assert!(
+        bytes.windows(needle.len()).any(|w| w == needle),
+        "the header names the noise"
+    );
+    let o = predict_stdin(&model, &stream_input(frames), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let sigmas: Vec<f64> = json_lines(&o)
+        .iter()
+        .filter_map(|r| r["sigma_theta_deg"].as_f64())
+        .collect();
+    assert!(sigmas.len() > 300);
+    let (lo, hi) = sigmas
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
+    assert!(lo > 0.0 && hi > lo, "{lo} {hi}");
+}
