@@ -14,7 +14,7 @@ use gazemap_formats::{NumericTable, read_numeric_columns, write_atomic};
 use gazemap_gp::faer::MatRef;
 use gazemap_gp::{
     Basis, BetaMode, FitEvent, GpError, GpModel, GpParams, Hyperparameters, Inducing, KernelKind,
-    Method, TrainingData, ValidGpParams, WarmStart,
+    Method, NoiseBasis, TrainingData, ValidGpParams, WarmStart,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -160,6 +160,26 @@ impl From<BetaArg> for BetaMode {
     }
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NoiseBasisArg {
+    /// One noise level everywhere (the homoscedastic GP).
+    Constant,
+    /// ln σn²(x) linear in the standardized inputs (d weights).
+    Linear,
+    /// ln σn²(x) linear and quadratic in the standardized inputs (2d weights).
+    Quadratic,
+}
+
+impl From<NoiseBasisArg> for NoiseBasis {
+    fn from(n: NoiseBasisArg) -> Self {
+        match n {
+            NoiseBasisArg::Constant => NoiseBasis::Constant,
+            NoiseBasisArg::Linear => NoiseBasis::Linear,
+            NoiseBasisArg::Quadratic => NoiseBasis::Quadratic,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct FitArgs {
     /// Training data: CSV with a header row.
@@ -193,6 +213,10 @@ pub struct FitArgs {
     /// How β is handled.
     #[arg(long, value_enum, default_value_t = flag_of(gp_defaults().beta()).expect("the default β mode has a flag"))]
     pub beta: BetaArg,
+    /// The log noise variance's basis (heteroscedastic GP, docs/model.md): its weights are
+    /// fitted with the kernel.
+    #[arg(long, value_enum, default_value_t = flag_of(gp_defaults().noise()).expect("the default noise basis has a flag"))]
+    pub noise: NoiseBasisArg,
     /// Fix the hyperparameters instead of fitting them: sigma_f=…,length_scale=…,sigma_n=…
     /// (for ard-se, length_scale=l1:l2:…).
     #[arg(long, value_name = "K=V,…")]
@@ -227,7 +251,7 @@ pub struct PredictArgs {
     #[arg(long, value_name = "CSV")]
     pub out: std::path::PathBuf,
     /// Interval level: lower/upper bound the central 100(1−α)% of a new observation.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = gazemap_gp::DEFAULT_INTERVAL_ALPHA)]
     pub alpha: f64,
 }
 
@@ -334,6 +358,7 @@ fn fit(args: &FitArgs) -> anyhow::Result<ExitCode> {
         .kernel(args.kernel.into())
         .method(args.method.into())
         .beta(args.beta.into())
+        .noise(args.noise.into())
         .inducing(Inducing::KMeans(args.inducing))
         .subset_size(args.subset)
         .restarts(args.restarts)

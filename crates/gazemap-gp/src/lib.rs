@@ -125,7 +125,8 @@ pub use kernel::{
 };
 pub use linalg::JITTER_LADDER;
 pub use model::{
-    FORMAT_VERSION, FitReport, GpModel, PointPrediction, Prediction, interval_z, normal_quantile,
+    DEFAULT_INTERVAL_ALPHA, FORMAT_VERSION, FitReport, GpModel, PointPrediction, Prediction,
+    interval_z, normal_quantile,
 };
 pub use noise::{NoiseBasis, NoiseFunction};
 pub use observer::{FitEvent, FitObserver, Silent};

@@ -37,7 +37,7 @@ mod quantile;
 mod wire;
 
 pub(crate) use predictor::{BLOCK, Predictor};
-pub use quantile::{interval_z, normal_quantile};
+pub use quantile::{DEFAULT_INTERVAL_ALPHA, interval_z, normal_quantile};
 pub use wire::FORMAT_VERSION;
 
 /// How a fit went.

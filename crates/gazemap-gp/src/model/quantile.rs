@@ -4,6 +4,10 @@
 
 use crate::error::{GpError, Result};
 
+/// The α of the predictive intervals unless one is given: the central 95% (`gazemap gpr
+/// predict --alpha`).
+pub const DEFAULT_INTERVAL_ALPHA: f64 = 0.05;
+
 /// z with P(|Z| ≤ z) = 1 − α for a standard normal Z.
 pub fn interval_z(alpha: f64) -> Result<f64> {
     if !(alpha > 0.0 && alpha < 1.0) {
