@@ -531,11 +531,7 @@ pub fn demo_attention(
         .filter(|&d| d < config.drivers.count)
         .collect();
     // The maps' light model (every 3rd training frame, few inducing points): seconds per fold.
-    // The road-anchored normalization (issue 16): a drive is mostly road, which moves Eq. 1's
-    // statistics away from the protocol's and decodes road frames as the cluster or the radio
-    // (docs/attention.md, "Why the events are missed").
     let model = gazemap_study::GazeModelParams::new(gazemap_study::Preset::Full)
-        .pose_normalization(gazemap_study::PoseNormalization::RoadAnchored)
         .inducing(if quick { 16 } else { 32 })
         .search_frames(if quick { 600 } else { 1000 })
         .check()?;
