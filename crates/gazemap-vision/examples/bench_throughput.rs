@@ -29,14 +29,7 @@ use gazemap_vision::{
 };
 use nalgebra::Vector3;
 
-/// A seeded uniform number in [0, 1) (SplitMix64), to keep the example free of dependencies.
-fn uniform(state: &mut u64) -> f64 {
-    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    (z ^ (z >> 31)) as f64 / (u64::MAX as f64 + 1.0)
-}
+mod support;
 
 struct Run {
     name: String,
@@ -44,25 +37,6 @@ struct Run {
     seconds: f64,
     cpu_seconds: f64,
     results: Vec<FrameResult>,
-}
-
-/// CPU time (user + system) of this process so far, seconds, from `/proc/self/stat` (fields 14
-/// and 15, in clock ticks of 1/100 s on Linux); 0 where that file does not exist.
-fn cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return 0.0;
-    };
-    // The command name (field 2) is in parentheses and may hold spaces: split after it.
-    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks = |i: usize| {
-        fields
-            .get(i)
-            .and_then(|f| f.parse::<f64>().ok())
-            .unwrap_or(0.0)
-    };
-    // After the command name, field 3 (state) is index 0, so utime (14) is 11 and stime 12.
-    (ticks(11) + ticks(12)) / 100.0
 }
 
 fn main() {
@@ -80,16 +54,7 @@ fn main() {
     let renderer = HeadbandRenderer::new(camera, &model, RenderParams::default()).unwrap();
 
     // Random poses at the study's distances: yaw ±80°, pitch ±25°, roll ±15°, 0.55–0.85 m.
-    let mut state = 15u64;
-    let random: Vec<HeadPose> = (0..frames)
-        .map(|_| {
-            let mut u = || 2.0 * uniform(&mut state) - 1.0;
-            HeadPose::new(
-                Vector3::new(0.04 * u(), 0.03 * u(), 0.7 + 0.15 * u()),
-                EulerAngles::from_degrees(25.0 * u(), 80.0 * u(), 15.0 * u()),
-            )
-        })
-        .collect();
+    let random = support::random_poses(frames);
     // The continuous sequence of bench_headpose (a driver looking around).
     let continuous: Vec<HeadPose> = (0..frames)
         .map(|k| {
@@ -165,7 +130,7 @@ fn main() {
         } else {
             8
         };
-        let (started, cpu) = (Instant::now(), cpu_seconds());
+        let (started, cpu) = (Instant::now(), support::cpu_seconds("/proc/self/stat"));
         process_in_segments(queued, workers, segment, make(c), |(_, _, r)| {
             results.push(r.unwrap())
         })
@@ -174,7 +139,7 @@ fn main() {
             name: name.to_owned(),
             workers,
             seconds: started.elapsed().as_secs_f64(),
-            cpu_seconds: cpu_seconds() - cpu,
+            cpu_seconds: support::cpu_seconds("/proc/self/stat") - cpu,
             results,
         }
     };

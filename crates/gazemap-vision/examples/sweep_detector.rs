@@ -7,31 +7,12 @@
 use std::time::Instant;
 
 use gazemap_formats::{CameraFile, Headband};
-use gazemap_geometry::{EulerAngles, HeadPose};
 use gazemap_vision::{
     AprilTagDetector, DetectorParams, FusionParams, HeadPosePipeline, HeadbandModel,
     HeadbandRenderer, RenderParams, TagPoseParams, TrackingParams,
 };
-use nalgebra::Vector3;
 
-fn uniform(state: &mut u64) -> f64 {
-    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    (z ^ (z >> 31)) as f64 / (u64::MAX as f64 + 1.0)
-}
-
-/// CPU time of the calling thread, seconds (`/proc/thread-self/stat`, ticks of 1/100 s).
-fn thread_cpu() -> f64 {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap_or_default();
-    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<f64> = rest
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    (f.get(11).unwrap_or(&0.0) + f.get(12).unwrap_or(&0.0)) / 100.0
-}
+mod support;
 
 fn main() {
     let frames: usize = std::env::args()
@@ -55,16 +36,7 @@ fn main() {
         render.noise_sigma, render.white, render.black
     );
     let renderer = HeadbandRenderer::new(camera, &model, render).unwrap();
-    let mut state = 15u64;
-    let truths: Vec<HeadPose> = (0..frames)
-        .map(|_| {
-            let mut u = || 2.0 * uniform(&mut state) - 1.0;
-            HeadPose::new(
-                Vector3::new(0.04 * u(), 0.03 * u(), 0.7 + 0.15 * u()),
-                EulerAngles::from_degrees(25.0 * u(), 80.0 * u(), 15.0 * u()),
-            )
-        })
-        .collect();
+    let truths = support::random_poses(frames);
     let images: Vec<_> = truths
         .iter()
         .enumerate()
@@ -122,13 +94,19 @@ fn main() {
             },
         )
         .unwrap();
-        let (cpu, wall) = (thread_cpu(), Instant::now());
+        let (cpu, wall) = (
+            support::cpu_seconds("/proc/thread-self/stat"),
+            Instant::now(),
+        );
         let results: Vec<_> = images
             .iter()
             .enumerate()
             .map(|(k, im)| pipeline.process(k as u64, im).unwrap())
             .collect();
-        let (cpu, wall) = (thread_cpu() - cpu, wall.elapsed().as_secs_f64());
+        let (cpu, wall) = (
+            support::cpu_seconds("/proc/thread-self/stat") - cpu,
+            wall.elapsed().as_secs_f64(),
+        );
         let (mut rot, mut pos, mut tags) = (Vec::new(), Vec::new(), 0);
         for (r, t) in results.iter().zip(&truths) {
             tags += r.detections.len();
