@@ -21,6 +21,35 @@ const CENTRAL_TAG_TOLERANCE: f64 = 1e-6;
 /// Tag families gazemap reads, with their number of codes.
 pub(crate) const FAMILIES: &[(&str, u32)] = &[("tag36h11", 587)];
 
+/// Checks a tag family name (returning its number of codes) and a tag size: the two keys a
+/// headband file and a tag map share. `text` is the whole document, for the error's location.
+pub(crate) fn check_family_and_size(
+    doc: &JsonDoc<'_>,
+    text: &str,
+    tag_family: &str,
+    tag_size_m: f64,
+) -> Result<u32, FormatError> {
+    let Some(&(_, ncodes)) = FAMILIES.iter().find(|(name, _)| *name == tag_family) else {
+        let known: Vec<_> = FAMILIES.iter().map(|(n, _)| *n).collect();
+        return Err(doc.invalid(
+            text,
+            "tag_family",
+            format!(
+                "unknown tag family {tag_family:?} (known: {})",
+                known.join(", ")
+            ),
+        ));
+    };
+    if !(tag_size_m.is_finite() && tag_size_m > 0.0) {
+        return Err(doc.invalid(
+            text,
+            "tag_size_m",
+            format!("{tag_size_m} must be a finite, positive length"),
+        ));
+    }
+    Ok(ncodes)
+}
+
 /// A headband: tag family, tag size and the tags' poses on the head.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Headband {
@@ -73,25 +102,7 @@ impl Headband {
         let doc = JsonDoc { path, text };
         let raw: RawFile<'_> = doc.parse(text, "")?;
         doc.check_schema(raw.schema.as_deref(), HEADBAND_SCHEMA)?;
-        let Some(&(_, ncodes)) = FAMILIES.iter().find(|(name, _)| *name == raw.tag_family) else {
-            let known: Vec<_> = FAMILIES.iter().map(|(n, _)| *n).collect();
-            return Err(doc.invalid(
-                text,
-                "tag_family",
-                format!(
-                    "unknown tag family {:?} (known: {})",
-                    raw.tag_family,
-                    known.join(", ")
-                ),
-            ));
-        };
-        if !(raw.tag_size_m.is_finite() && raw.tag_size_m > 0.0) {
-            return Err(doc.invalid(
-                text,
-                "tag_size_m",
-                format!("{} must be a finite, positive length", raw.tag_size_m),
-            ));
-        }
+        let ncodes = check_family_and_size(&doc, text, &raw.tag_family, raw.tag_size_m)?;
         let mut tags = BTreeMap::new();
         let mut first_index = BTreeMap::new();
         for (i, element) in raw.tags.iter().enumerate() {

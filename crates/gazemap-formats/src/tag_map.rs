@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::headband::FAMILIES;
+use crate::headband::check_family_and_size;
 use crate::json::{JsonDoc, RawArray, read_text};
 use crate::markers::{MarkerGroup, TableGroup};
 use crate::{FormatError, atomic};
@@ -104,25 +104,7 @@ impl TagMap {
         let doc = JsonDoc { path, text };
         let raw: RawFile<'_> = doc.parse(text, "")?;
         doc.check_schema(raw.schema.as_deref(), TAG_MAP_SCHEMA)?;
-        let Some(&(_, ncodes)) = FAMILIES.iter().find(|(name, _)| *name == raw.tag_family) else {
-            let known: Vec<_> = FAMILIES.iter().map(|(n, _)| *n).collect();
-            return Err(doc.invalid(
-                text,
-                "tag_family",
-                format!(
-                    "unknown tag family {:?} (known: {})",
-                    raw.tag_family,
-                    known.join(", ")
-                ),
-            ));
-        };
-        if !(raw.tag_size_m.is_finite() && raw.tag_size_m > 0.0) {
-            return Err(doc.invalid(
-                text,
-                "tag_size_m",
-                format!("{} must be a finite, positive length", raw.tag_size_m),
-            ));
-        }
+        let ncodes = check_family_and_size(&doc, text, &raw.tag_family, raw.tag_size_m)?;
         if raw.markers.is_empty() {
             return Err(doc.invalid(text, "markers", "the tag map has no markers"));
         }
