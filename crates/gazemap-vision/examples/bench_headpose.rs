@@ -12,12 +12,12 @@ use std::time::Instant;
 
 use apriltag::{DetectorBuilder, Image, families::Tag36h11};
 use gazemap_formats::{CameraFile, Headband};
-use gazemap_geometry::{EulerAngles, HeadPose};
 use gazemap_vision::{
     AprilTagDetector, DetectorParams, FusionParams, HeadPosePipeline, HeadbandModel,
     HeadbandRenderer, RenderParams, Search, TagPoseParams, TrackingParams,
 };
-use nalgebra::Vector3;
+
+mod support;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -34,34 +34,9 @@ fn main() {
         .unwrap();
     let renderer = HeadbandRenderer::new(camera, &model, RenderParams::default()).unwrap();
 
-    // A driver looking around: yaw sweeps ±80° twice, pitch ±25°, roll ±15°, 0.55–0.85 m.
-    let truths: Vec<HeadPose> = (0..frames)
-        .map(|k| {
-            let s = k as f64 / frames as f64 * std::f64::consts::TAU;
-            HeadPose::new(
-                Vector3::new(
-                    0.04 * s.sin(),
-                    0.03 * (2.0 * s).cos(),
-                    0.7 + 0.15 * (0.5 * s).sin(),
-                ),
-                EulerAngles::from_degrees(
-                    25.0 * (3.0 * s).sin(),
-                    80.0 * (2.0 * s).sin(),
-                    15.0 * s.cos(),
-                ),
-            )
-        })
-        .collect();
+    let truths = support::continuous_poses(frames);
     let started = Instant::now();
-    let images: Vec<_> = truths
-        .iter()
-        .enumerate()
-        .map(|(k, t)| {
-            renderer
-                .render(&t.camera_from_head(), 9000 + k as u64)
-                .image
-        })
-        .collect();
+    let images = support::render_frames(&renderer, &truths, 9000);
     println!(
         "rendered {frames} frames of 1280×720 in {:.1} s",
         started.elapsed().as_secs_f64()

@@ -21,13 +21,11 @@
 use std::time::Instant;
 
 use gazemap_formats::{CameraFile, Headband};
-use gazemap_geometry::{EulerAngles, HeadPose};
 use gazemap_vision::{
     AprilTagDetector, DetectorParams, FrameInput, FrameResult, FusionParams, GrayImage,
     HeadPosePipeline, HeadbandModel, HeadbandRenderer, QueuedFrame, RenderParams, TagPoseParams,
     TrackingParams, process_in_segments,
 };
-use nalgebra::Vector3;
 
 mod support;
 
@@ -56,37 +54,10 @@ fn main() {
     // Random poses at the study's distances: yaw ±80°, pitch ±25°, roll ±15°, 0.55–0.85 m.
     let random = support::random_poses(frames);
     // The continuous sequence of bench_headpose (a driver looking around).
-    let continuous: Vec<HeadPose> = (0..frames)
-        .map(|k| {
-            let s = k as f64 / frames as f64 * std::f64::consts::TAU;
-            HeadPose::new(
-                Vector3::new(
-                    0.04 * s.sin(),
-                    0.03 * (2.0 * s).cos(),
-                    0.7 + 0.15 * (0.5 * s).sin(),
-                ),
-                EulerAngles::from_degrees(
-                    25.0 * (3.0 * s).sin(),
-                    80.0 * (2.0 * s).sin(),
-                    15.0 * s.cos(),
-                ),
-            )
-        })
-        .collect();
+    let continuous = support::continuous_poses(frames);
     let started = Instant::now();
-    let render = |truths: &[HeadPose], seed: u64| -> Vec<GrayImage> {
-        truths
-            .iter()
-            .enumerate()
-            .map(|(k, t)| {
-                renderer
-                    .render(&t.camera_from_head(), seed + k as u64)
-                    .image
-            })
-            .collect()
-    };
-    let random_images = render(&random, 31_000);
-    let continuous_images = render(&continuous, 9000);
+    let random_images = support::render_frames(&renderer, &random, 31_000);
+    let continuous_images = support::render_frames(&renderer, &continuous, 9000);
     println!(
         "rendered 2 × {frames} frames of 1280×720 in {:.1} s; {cores} cores",
         started.elapsed().as_secs_f64()

@@ -37,15 +37,7 @@ fn main() {
     );
     let renderer = HeadbandRenderer::new(camera, &model, render).unwrap();
     let truths = support::random_poses(frames);
-    let images: Vec<_> = truths
-        .iter()
-        .enumerate()
-        .map(|(k, t)| {
-            renderer
-                .render(&t.camera_from_head(), 31_000 + k as u64)
-                .image
-        })
-        .collect();
+    let images = support::render_frames(&renderer, &truths, 31_000);
     // Second argument: `decimate,min_white_black_diff,min_cluster_pixels,noise_contrast;…`.
     let configs: Vec<(f32, u8, u32, f64)> = std::env::args()
         .nth(2)

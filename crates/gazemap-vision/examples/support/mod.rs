@@ -1,8 +1,12 @@
 //! What the head-pose examples share (included with `mod support;`; not an example itself):
-//! a seeded uniform generator, the random head poses at the study's distances and CPU time from
-//! `/proc`.
+//! a seeded uniform generator, the random and the continuous head poses at the study's
+//! distances, the rendering of a pose sequence and CPU time from `/proc`.
+
+// Each example uses a part of this module; the rest is dead code to it.
+#![allow(dead_code)]
 
 use gazemap_geometry::{EulerAngles, HeadPose};
+use gazemap_vision::{GrayImage, HeadbandRenderer};
 use nalgebra::Vector3;
 
 /// A seeded uniform number in [0, 1) (SplitMix64), to keep the examples free of dependencies.
@@ -25,6 +29,45 @@ pub fn random_poses(frames: usize) -> Vec<HeadPose> {
                 Vector3::new(0.04 * u(), 0.03 * u(), 0.7 + 0.15 * u()),
                 EulerAngles::from_degrees(25.0 * u(), 80.0 * u(), 15.0 * u()),
             )
+        })
+        .collect()
+}
+
+/// `frames` poses of a driver looking around, continuous from frame to frame: yaw sweeps ±80°
+/// twice, pitch ±25°, roll ±15°, 0.55–0.85 m from the camera.
+pub fn continuous_poses(frames: usize) -> Vec<HeadPose> {
+    (0..frames)
+        .map(|k| {
+            let s = k as f64 / frames as f64 * std::f64::consts::TAU;
+            HeadPose::new(
+                Vector3::new(
+                    0.04 * s.sin(),
+                    0.03 * (2.0 * s).cos(),
+                    0.7 + 0.15 * (0.5 * s).sin(),
+                ),
+                EulerAngles::from_degrees(
+                    25.0 * (3.0 * s).sin(),
+                    80.0 * (2.0 * s).sin(),
+                    15.0 * s.cos(),
+                ),
+            )
+        })
+        .collect()
+}
+
+/// Renders each pose, frame k with the noise seed `seed + k`.
+pub fn render_frames(
+    renderer: &HeadbandRenderer,
+    truths: &[HeadPose],
+    seed: u64,
+) -> Vec<GrayImage> {
+    truths
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            renderer
+                .render(&t.camera_from_head(), seed + k as u64)
+                .image
         })
         .collect()
 }
