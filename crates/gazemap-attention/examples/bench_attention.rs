@@ -133,12 +133,64 @@ fn main() {
             std::hint::black_box(zones.masses_of_frame(f, &mut work));
         }
     });
+    let (columns, searches, breaks) = work.counters();
     println!(
-        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames)",
+        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames; {:.1} columns per frame, kinks found again at {searches} frames, {:.1} breaks per frame)",
         wall * 1e6 / sample.len() as f64,
         cpu * 1e6 / sample.len() as f64,
-        sample.len()
+        sample.len(),
+        columns as f64 / sample.len() as f64,
+        breaks as f64 / sample.len() as f64
     );
+    // Consecutive frames, as a recording streams them; the least of 3 repetitions (other
+    // sessions share the cores).
+    let mut consecutive = MassWorkspace::default();
+    let (mut wall, mut cpu) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        let ((), w, c) = timed(|| {
+            for f in &predicted[..sample.len()] {
+                std::hint::black_box(zones.masses_of_frame(f, &mut consecutive));
+            }
+        });
+        wall = wall.min(w);
+        cpu = cpu.min(c);
+    }
+    let (columns, updates, _) = consecutive.counters();
+    println!(
+        "zone masses, consecutive frames: {:.2} µs per frame wall, {:.2} µs CPU ({:.1} columns per frame, kinks found again at {updates} of {} frames)",
+        wall * 1e6 / sample.len() as f64,
+        cpu * 1e6 / sample.len() as f64,
+        columns as f64 / (3 * sample.len()) as f64,
+        3 * sample.len()
+    );
+    // Against the converged column masses (adaptive Simpson at 1e-9, no shortcut) on every
+    // 329th frame (1 166 of the study's).
+    let (mut fast, mut slow) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+    let (mut largest, mut sum, mut count, mut over) = (0.0f64, 0.0, 0usize, 0usize);
+    for f in predicted.iter().step_by(329) {
+        if let Outcome::Predicted(p) = &f.outcome {
+            let head = Point3::from(p.pose.position_m);
+            let g = gazemap_attention::AngleGaussian::of_prediction(p);
+            zones.masses_of(&g, &p.target_frame, &head, &mut work, &mut fast);
+            zones.masses_converged_of(&g, &p.target_frame, &head, &mut work, &mut slow);
+            let e = fast
+                .iter()
+                .zip(&slow)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            largest = largest.max(e);
+            sum += e;
+            count += 1;
+            over += usize::from(e > 1e-3);
+        }
+    }
+    println!(
+        "against the converged masses ({count} frames): largest error {largest:.2e}, mean {:.1e}, {over} frames above 1e-3",
+        sum / count.max(1) as f64
+    );
+    if std::env::var_os("MASSES_ONLY").is_some() {
+        return;
+    }
     let sample: Vec<&PredictedFrame> = predicted.iter().step_by(250).collect();
     let mut largest = 0.0f64;
     let (mut fast, mut slow) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);

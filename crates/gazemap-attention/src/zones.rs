@@ -14,7 +14,8 @@
 //! θ the model-space directions run along a great circle, on which the marker cells (the
 //! normal cones of the convex hull of the markers projected on the circle's plane) and the
 //! cut-off are closed form, so a column's mass in each zone is a sum of normal-CDF differences
-//! in φ; the columns are integrated over θ by adaptive Simpson. Several times faster in CPU
+//! in φ; the columns are integrated over θ by Gauss–Lobatto on the smooth pieces between the
+//! closed-form kinks of the cells (module `kinks`). Several times faster in CPU
 //! time than the adaptive grid kept as [`ZoneSet::masses_reference`] (module `quadrature`: the
 //! tests' reference and the method of polygon zones; BENCHMARKS.md), with which it agrees to
 //! 3e-3, the grid's own error (tested on random distributions and head positions). Both sum to
@@ -35,6 +36,7 @@ use rayon::prelude::*;
 use crate::AttentionError;
 
 mod columns;
+mod kinks;
 mod quadrature;
 
 pub use columns::MassWorkspace;

@@ -15,15 +15,18 @@
 //! `|γ − ∠q| ≤ acos(cos c / |q|)`. Both are walked with vectors and a pseudo-angle (no
 //! trigonometry per step); φ is taken (one `atan2`) only where the zone changes. The column's
 //! mass in a zone is therefore a sum of differences of the normal CDF in φ at closed-form
-//! boundaries: exact, with no truncation (the window of ±6 σφ ends with the tails' mass in its
-//! end zones). Over θ the columns are integrated by adaptive Simpson's rule in
-//! `t = Φ(u/2)`, `u = (θ − μθ)/σθ` (weight `dp/dt = 2 e^{−3u²/8}` of the mass `p = Φ(u)`; wider
-//! than p itself in the tails, so that a zone out there is not stepped over), on dyadic nodes
-//! whose quantiles are tabulated once, from 8 base intervals, split while Richardson's estimate
-//! of an interval's error exceeds 1e-4 of its width, or a tenth of that where a zone appears or
-//! ends inside the interval (kinks, and steep onsets where a cell boundary runs nearly along the
-//! columns). A frame whose mean's certified margin exceeds the angular radius of the r = 5.26
-//! disk (mass beyond 1e-6) takes one classification.
+//! boundaries: exact, with no truncation (the window of ±4.5 σφ ends with the tails' mass in
+//! its end zones). Over θ the column masses are smooth except at the kinks of module `kinks`
+//! (Voronoi vertices, cut-off points on cell edges, tangencies of columns with cut-off circles),
+//! found in closed form: those within the whitened radius [`KINK_R`] of the mean break t =
+//! Φ(u/2) (`u = (θ − μθ)/σθ`; weight `dp/dt = 2 e^{−3u²/8}` of the mass `p = Φ(u)`) into
+//! pieces, each integrated by five-point Gauss–Lobatto (ends shared with the neighbours;
+//! an end at a tangency through `x = s²`, so that the square-root onset is smooth), halved
+//! while the difference to Simpson's rule on the same nodes exceeds [`PIECE_TOL`] of its
+//! width; a piece carrying less than [`SMALL_MASS`] takes Simpson's rule. The former adaptive
+//! Simpson over dyadic nodes, converged to 1e-9, is the reference
+//! ([`ZoneSet::masses_converged_of`]). A frame whose mean's certified margin exceeds the angular
+//! radius of the r = 5.26 disk (mass beyond 1e-6) takes one classification.
 
 use std::f64::consts::PI;
 use std::sync::OnceLock;
@@ -32,21 +35,34 @@ use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
+use super::kinks::{CellGeometry, Kink};
 use super::quadrature::GridWorkspace;
 use super::{AngleGaussian, ZoneSet, to_camera};
 
 /// Half-width of a column's window, in σφ (Φ(−6) ≈ 1e-9 goes to the end zones).
 const WINDOW: f64 = 6.0;
+/// Half-width of a column's window in the pieces' quadrature (Φ(−4.5) ≈ 3.4e-6 goes to each
+/// end zone).
+const FAST_WINDOW: f64 = 4.5;
 /// Radius, in σ, of the disk whose single zone skips the quadrature (mass beyond: 1e-6).
 const DISK: f64 = 5.26;
 /// Levels of the dyadic nodes in t (`k / 2^LEVELS`).
 const LEVELS: u32 = 12;
 /// Base intervals of t (a power of two).
 const BASE: usize = 8;
-/// Tolerance of the θ quadrature: an interval of width w in t is accepted when Richardson's
-/// estimate of its error is below `TOL · w` in every zone (a tenth of it where a zone appears
-/// or ends in the interval).
-const TOL: f64 = 1e-4;
+
+/// Tolerance of the converged reference ([`ZoneSet::masses_converged_of`]).
+const CONVERGED: f64 = 1e-9;
+/// Kinks farther than this whitened radius from the mean (u² + z², u in σθ, z the φ offset
+/// from the column's conditional mean in its σ) are not breaks of the θ quadrature.
+const KINK_R: f64 = 4.0;
+/// A piece (or part of one) carrying less Gaussian mass than this takes Simpson's rule on its
+/// ends and middle, without an error estimate.
+const SMALL_MASS: f64 = 1e-2;
+/// Tolerance of a piece's quadrature: per unit of t-width, on the Lobatto–Simpson difference.
+const PIECE_TOL: f64 = 3e-3;
+/// Most halvings of a piece.
+const MAX_DEPTH: u32 = 8;
 
 /// A zone's weighted share of a column above which it counts as present in the column.
 const ONSET: f64 = 1e-6;
@@ -61,6 +77,27 @@ pub struct MassWorkspace {
     q: Vec<[f64; 2]>,
     arena: Vec<f64>,
     grid: Option<Box<GridWorkspace>>,
+    /// The θ quadrature: adaptive Simpson at [`CONVERGED`] (the tests' reference) instead of
+    /// the pieces between kinks.
+    converged: bool,
+    /// The head position's cell geometry (Delaunay triangles), kept across frames.
+    cells: CellGeometry,
+    kinks: Vec<Kink>,
+    /// Where `kinks` were found (head position, frame).
+    kinks_at: Option<(Point3<f64>, TargetFrame)>,
+    kink_updates: usize,
+    /// The kinks' t, and whether each is a tangency.
+    breaks: Vec<(f64, bool)>,
+    /// Columns evaluated (a counter for the benchmark).
+    columns: usize,
+    breaks_total: usize,
+}
+
+impl MassWorkspace {
+    /// Columns evaluated so far and triangulation searches (the benchmark's counters).
+    pub fn counters(&self) -> (usize, usize, usize) {
+        (self.columns, self.kink_updates, self.breaks_total)
+    }
 }
 
 /// The dyadic nodes `t = k / 2^LEVELS` of the θ quadrature: `u = 2 Φ⁻¹(t)` and the weight
@@ -124,6 +161,8 @@ struct Columns<'a> {
     beyond: usize,
     /// (sin, cos) of φ at the window's start and end.
     window: ((f64, f64), (f64, f64)),
+    /// Half-width of the window in (conditional) σφ.
+    half: f64,
 }
 
 /// The running sum of one column: the zone since the last boundary and Φ there.
@@ -214,8 +253,8 @@ impl Columns<'_> {
             self.window
         } else {
             (
-                (mean - WINDOW * sd).sin_cos(),
-                (mean + WINDOW * sd).sin_cos(),
+                (mean - self.half * sd).sin_cos(),
+                (mean + self.half * sd).sin_cos(),
             )
         };
         // The window's ends in f-space, and pseudo-angles counted from its start.
@@ -240,7 +279,7 @@ impl Columns<'_> {
             zone: usize::MAX,
             cdf: 0.0,
             out,
-            phi_start: mean - WINDOW * sd,
+            phi_start: mean - self.half * sd,
             mean,
             sd,
             k: (k1, k2),
@@ -401,6 +440,7 @@ impl ZoneSet {
             TargetFrame::Rotated(_) => inverse * u,
             TargetFrame::Scaled(s) => u.component_mul(s),
         }));
+        let half = if work.converged { WINDOW } else { FAST_WINDOW };
         let c = Columns {
             zones: self,
             d: *d,
@@ -409,39 +449,99 @@ impl ZoneSet {
             scale,
             beyond: self.elsewhere.unwrap_or(self.road),
             window: (
-                (d.phi - WINDOW * d.sd_phi).sin_cos(),
-                (d.phi + WINDOW * d.sd_phi).sin_cos(),
+                (d.phi - half * d.sd_phi).sin_cos(),
+                (d.phi + half * d.sd_phi).sin_cos(),
             ),
+            half,
         };
         let k = self.len();
-        let u = nodes();
-        let n = 1usize << LEVELS;
-        let step = n / (2 * BASE);
-        // Columns at the base intervals' ends and midpoints, then each interval's Simpson sum.
-        let arena = &mut work.arena;
-        arena.clear();
-        arena.resize((2 * BASE + 1 + BASE) * k, 0.0);
-        let (cols, wholes) = arena.split_at_mut((2 * BASE + 1) * k);
-        for (i, g) in cols.chunks_exact_mut(k).enumerate() {
-            c.weighted(u[i * step], &mut work.q, g);
-        }
-        let w = 2.0 * step as f64 / n as f64;
-        for (b, whole) in wholes.chunks_exact_mut(k).enumerate() {
-            for (z, s) in whole.iter_mut().enumerate() {
-                let at = |i: usize| cols[(2 * b + i) * k + z];
-                *s = w / 6.0 * (at(0) + 4.0 * at(1) + at(2));
+        if work.converged {
+            simpson_all(&c, CONVERGED, k, (&mut work.arena, &mut work.q), out);
+        } else {
+            // The kinks depend on the head position (and the frame's map, for the tangencies):
+            // kept for a frame of the same head position and map. (Kept across a head movement
+            // of 1 cm they moved the study's masses by up to 1e-2: a stale break misplaces the
+            // pieces' marker sets, so this is no tolerance to trade.)
+            let moved = work
+                .kinks_at
+                .as_ref()
+                .is_none_or(|(h, f)| h != head_camera || f != frame);
+            if moved {
+                work.cells.update(&work.units);
+                work.cells.kinks(
+                    &work.units,
+                    &self.marker_zone,
+                    self.cutoff_cos,
+                    frame,
+                    &mut work.kinks,
+                );
+                work.kinks_at = Some((*head_camera, *frame));
+                work.kink_updates += 1;
             }
-        }
-        for b in 0..BASE {
-            let ks = (2 * b * step, (2 * b + 1) * step, (2 * b + 2) * step);
-            let offsets = (2 * b * k, (2 * b + 1) * k, (2 * b + 2) * k);
-            let whole = (2 * BASE + 1 + b) * k;
-            simpson(&c, arena, &mut work.q, k, (ks, offsets, whole), out);
+            let mean_camera = to_camera(frame, -cp * st, sp, -cp * ct);
+            let reach = lipschitz * KINK_R * (d.sd_theta + 1.42 * d.sd_phi);
+            breaks_of(
+                g,
+                frame,
+                (&work.kinks, &mean_camera, reach),
+                &mut work.breaks,
+            );
+            // The columns at the breaks (t = 0 and 1 carry no weight), then the pieces.
+            let nb = work.breaks.len();
+            let arena = &mut work.arena;
+            arena.clear();
+            arena.resize((nb + 2) * k, 0.0);
+            for (i, &(b, _)) in work.breaks.iter().enumerate() {
+                let u = 2.0 * inverse_normal_cdf(b);
+                c.column(u, &mut work.q, &mut arena[(i + 1) * k..(i + 2) * k]);
+            }
+            work.columns += nb;
+            work.breaks_total += nb;
+            let mut prev = (0.0, false);
+            for i in 0..=nb {
+                let (b, tangent) = work.breaks.get(i).copied().unwrap_or((1.0, false));
+                if b > prev.0 {
+                    let p = Piece {
+                        a: prev.0,
+                        w: b - prev.0,
+                        ends: (prev.1, tangent),
+                    };
+                    work.columns += lobatto(
+                        &c,
+                        &p,
+                        (0.0, 1.0),
+                        (i * k, (i + 1) * k),
+                        0,
+                        &mut work.q,
+                        arena,
+                        k,
+                        out,
+                    );
+                }
+                prev = (b, tangent);
+            }
         }
         // Richardson's correction can leave a zone a rounding below zero.
         out.iter_mut().for_each(|v| *v = v.max(0.0));
         let s: f64 = out.iter().sum();
         out.iter_mut().for_each(|v| *v /= s);
+    }
+
+    /// [`ZoneSet::masses_of`] with the θ quadrature converged (adaptive Simpson at 1e-9 over
+    /// the dyadic nodes, no single-zone shortcut): the reference of the pieces' error, in the
+    /// tests and the benchmark (milliseconds per frame).
+    pub fn masses_converged_of(
+        &self,
+        g: &AngleGaussian,
+        frame: &TargetFrame,
+        head_camera: &Point3<f64>,
+        work: &mut MassWorkspace,
+        out: &mut [f64],
+    ) {
+        let saved = (work.converged, work.exhaustive);
+        (work.converged, work.exhaustive) = (true, true);
+        self.masses_of(g, frame, head_camera, work, out);
+        (work.converged, work.exhaustive) = saved;
     }
 
     /// The zone masses by the reference adaptive grid of the normalized square (the reference
@@ -477,14 +577,305 @@ impl ZoneSet {
     }
 }
 
+/// Adaptive Simpson over all of t from [`BASE`] intervals at tolerance `tol` (the converged
+/// reference); adds the masses to `out`.
+fn simpson_all(
+    c: &Columns<'_>,
+    tol: f64,
+    k: usize,
+    (arena, q): (&mut Vec<f64>, &mut Vec<[f64; 2]>),
+    out: &mut [f64],
+) {
+    let u = nodes();
+    let n = 1usize << LEVELS;
+    let step = n / (2 * BASE);
+    // Columns at the base intervals' ends and midpoints, then each interval's Simpson sum.
+    arena.clear();
+    arena.resize((2 * BASE + 1 + BASE) * k, 0.0);
+    let (cols, wholes) = arena.split_at_mut((2 * BASE + 1) * k);
+    for (i, g) in cols.chunks_exact_mut(k).enumerate() {
+        c.weighted(u[i * step], q, g);
+    }
+    let w = 2.0 * step as f64 / n as f64;
+    for (b, whole) in wholes.chunks_exact_mut(k).enumerate() {
+        for (z, s) in whole.iter_mut().enumerate() {
+            let at = |i: usize| cols[(2 * b + i) * k + z];
+            *s = w / 6.0 * (at(0) + 4.0 * at(1) + at(2));
+        }
+    }
+    for b in 0..BASE {
+        let ks = (2 * b * step, (2 * b + 1) * step, (2 * b + 2) * step);
+        let offsets = (2 * b * k, (2 * b + 1) * k, (2 * b + 2) * k);
+        let whole = (2 * BASE + 1 + b) * k;
+        simpson(c, tol, arena, q, k, (ks, offsets, whole), out);
+    }
+}
+
+/// The kinks' positions `t = Φ(u/2)` in the θ quadrature of the Gaussian `g` (sorted, with
+/// their tangency flags): each kink (camera frame) within `reach` of the mean's direction, in
+/// model angles, kept where it lies within the whitened radius [`KINK_R`] (u in σθ, the φ
+/// offset from its column's conditional mean in that column's σ), in both of its
+/// representations (θ, φ) and (θ ± π, ±π − φ) (a column's window may run over the pole).
+fn breaks_of(
+    g: &AngleGaussian,
+    frame: &TargetFrame,
+    (kinks, mean_camera, reach): (&[Kink], &Vector3<f64>, f64),
+    out: &mut Vec<(f64, bool)>,
+) {
+    out.clear();
+    // A kink inside the whitened radius is within `reach` of the mean's direction (camera).
+    let near = if reach < PI { reach.cos() } else { -2.0 };
+    let d = &g.dist;
+    let sd_cond = d.sd_phi * (1.0 - g.rho * g.rho).sqrt();
+    for (p, tangent) in kinks {
+        if p.dot(mean_camera) < near {
+            continue;
+        }
+        let m = match frame {
+            TargetFrame::Camera => *p,
+            TargetFrame::Rotated(r) => r.inverse() * p,
+            TargetFrame::Scaled(s) => p.component_div(s),
+        };
+        let theta = (-m.x).atan2(-m.z);
+        let phi = m.y.atan2(m.x.hypot(m.z));
+        let other = if phi >= 0.0 { PI - phi } else { -PI - phi };
+        for (t, f) in [(theta, phi), (theta + PI, other)] {
+            let mut dt = (t - d.theta) % (2.0 * PI);
+            if dt > PI {
+                dt -= 2.0 * PI;
+            } else if dt < -PI {
+                dt += 2.0 * PI;
+            }
+            let u = dt / d.sd_theta;
+            let mean = d.phi + g.rho * d.sd_phi * u;
+            let z = (f - mean) / sd_cond;
+            if u * u + z * z <= KINK_R * KINK_R {
+                out.push((normal_cdf(0.5 * u), *tangent));
+            }
+        }
+    }
+    out.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    // Kinks closer than 1e-9 in t are one (a tangency if either is).
+    out.dedup_by(|b, a| {
+        if b.0 - a.0 < 1e-9 {
+            a.1 |= b.1;
+            true
+        } else {
+            false
+        }
+    });
+}
+
+/// The interior nodes of five-point Gauss–Lobatto on [0, 1] (`½ ∓ √21/14`, `½`; the ends are
+/// the other two) and the five weights (1/20, 49/180, 16/45, 49/180, 1/20).
+const LOBATTO_X: [f64; 3] = [
+    0.5 - 0.327_326_835_353_988_54,
+    0.5,
+    0.5 + 0.327_326_835_353_988_54,
+];
+const LOBATTO_W: [f64; 5] = [
+    1.0 / 20.0,
+    49.0 / 180.0,
+    16.0 / 45.0,
+    49.0 / 180.0,
+    1.0 / 20.0,
+];
+
+/// One smooth piece `[a, a + w]` of t between kinks, in `s ∈ [0, 1]` under `t = a + w x(s)`:
+/// x clusters the nodes at a tangency end (`x = s²`, `1 − (1 − s)²`, or `3s² − 2s³` for
+/// both), where the square-root onset of a cut-off arc becomes smooth in s.
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    a: f64,
+    w: f64,
+    ends: (bool, bool),
+}
+
+impl Piece {
+    /// x(s) and x'(s).
+    fn x(&self, s: f64) -> (f64, f64) {
+        match self.ends {
+            (false, false) => (s, 1.0),
+            (true, false) => (s * s, 2.0 * s),
+            (false, true) => (1.0 - (1.0 - s) * (1.0 - s), 2.0 * (1.0 - s)),
+            (true, true) => (s * s * (3.0 - 2.0 * s), 6.0 * s * (1.0 - s)),
+        }
+    }
+
+    /// The column's u at s and the weight of its masses in s: `dp/dt · w · x'(s)` (0 where
+    /// t is 0 or 1, or x' is 0).
+    fn at(&self, s: f64) -> (f64, f64) {
+        let (x, dx) = self.x(s);
+        let t = self.a + self.w * x;
+        if t <= 0.0 || t >= 1.0 || dx == 0.0 {
+            return (0.0, 0.0);
+        }
+        let u = 2.0 * inverse_normal_cdf(t);
+        (u, 2.0 * (-0.375 * u * u).exp() * self.w * dx)
+    }
+}
+
+/// The column (unweighted) at s of a piece into `out`; zeros where its weight is 0. Returns the
+/// weight.
+fn column_at(c: &Columns<'_>, p: &Piece, s: f64, q: &mut Vec<[f64; 2]>, out: &mut [f64]) -> f64 {
+    let (u, g) = p.at(s);
+    if g == 0.0 {
+        out.iter_mut().for_each(|v| *v = 0.0);
+    } else {
+        c.column(u, q, out);
+    }
+    g
+}
+
+/// Adaptive five-point Gauss–Lobatto on `[s0, s1]` of a piece, whose end columns (unweighted)
+/// are at `ends` in `arena` (k values each): the interval is accepted when the difference to
+/// Simpson's rule on its ends and middle (an estimate of Simpson's error, far above
+/// Lobatto's own on a smooth piece) is below [`PIECE_TOL`] times its t-width in every zone,
+/// else halved (sharing the middle column). Adds the masses to `out`; returns the columns taken.
+#[allow(clippy::too_many_arguments)]
+fn lobatto(
+    c: &Columns<'_>,
+    p: &Piece,
+    (s0, s1): (f64, f64),
+    ends: (usize, usize),
+    depth: u32,
+    q: &mut Vec<[f64; 2]>,
+    arena: &mut Vec<f64>,
+    k: usize,
+    out: &mut [f64],
+) -> usize {
+    let m = arena.len();
+    let h = s1 - s0;
+    let (t0, t1) = (p.a + p.w * p.x(s0).0, p.a + p.w * p.x(s1).0);
+    let mass = normal_cdf(2.0 * inverse_normal_cdf(t1)) - normal_cdf(2.0 * inverse_normal_cdf(t0));
+    if mass < SMALL_MASS {
+        // Little mass: Simpson's rule on the ends and one middle column.
+        arena.resize(m + k, 0.0);
+        let (g0, g1) = (p.at(s0).1, p.at(s1).1);
+        let gm = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m..m + k]);
+        for (z, o) in out.iter_mut().enumerate() {
+            *o += h / 6.0
+                * (g0 * arena[ends.0 + z] + 4.0 * gm * arena[m + z] + g1 * arena[ends.1 + z]);
+        }
+        arena.truncate(m);
+        return 1;
+    }
+    arena.resize(m + 3 * k, 0.0);
+    let mut g = [p.at(s0).1, 0.0, 0.0, 0.0, p.at(s1).1];
+    for (i, x) in LOBATTO_X.iter().enumerate() {
+        g[i + 1] = column_at(c, p, s0 + h * x, q, &mut arena[m + i * k..m + (i + 1) * k]);
+    }
+    let width = p.w * (p.x(s1).0 - p.x(s0).0);
+    let offsets = [ends.0, m, m + k, m + 2 * k, ends.1];
+    let mut err = 0.0f64;
+    for z in 0..k {
+        let f = |i: usize| arena[offsets[i] + z] * g[i];
+        let lobatto: f64 = (0..5).map(|i| LOBATTO_W[i] * f(i)).sum::<f64>() * h;
+        let simpson = h / 6.0 * (f(0) + 4.0 * f(2) + f(4));
+        err = err.max((lobatto - simpson).abs());
+    }
+    let mut taken = 3;
+    if err <= PIECE_TOL * width || depth >= MAX_DEPTH {
+        for (z, o) in out.iter_mut().enumerate() {
+            let f = |i: usize| arena[offsets[i] + z] * g[i];
+            *o += (0..5).map(|i| LOBATTO_W[i] * f(i)).sum::<f64>() * h;
+        }
+    } else {
+        let mid = 0.5 * (s0 + s1);
+        taken += lobatto(
+            c,
+            p,
+            (s0, mid),
+            (ends.0, m + k),
+            depth + 1,
+            q,
+            arena,
+            k,
+            out,
+        );
+        taken += lobatto(
+            c,
+            p,
+            (mid, s1),
+            (m + k, ends.1),
+            depth + 1,
+            q,
+            arena,
+            k,
+            out,
+        );
+    }
+    arena.truncate(m);
+    taken
+}
+
+/// The standard normal quantile Φ⁻¹(p) (±∞ at 0 and 1): Acklam's rational approximations
+/// (relative error below 1.2e-9; the nodes' weights `dp/dt` are exact at the u it gives, so
+/// its error only moves nodes).
+pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const LOW: f64 = 0.024_25;
+    if p <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if p >= 1.0 {
+        return f64::INFINITY;
+    }
+    let tail = |p: f64| {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < LOW {
+        tail(p)
+    } else if p > 1.0 - LOW {
+        -tail(1.0 - p)
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
 /// One interval of [`simpson`]: its dyadic nodes (start, middle, end), the offsets of their
 /// columns in the arena, and the offset of its Simpson estimate.
 type Interval = ((usize, usize, usize), (usize, usize, usize), usize);
 
 /// Adaptive Simpson over t on an interval (its columns and Simpson estimate in `arena`, k
 /// values each); adds the interval's masses to `out`.
+#[allow(clippy::too_many_arguments)]
 fn simpson(
     c: &Columns<'_>,
+    tol: f64,
     arena: &mut Vec<f64>,
     q: &mut Vec<[f64; 2]>,
     k: usize,
@@ -516,7 +907,7 @@ fn simpson(
         arena[sr + z] = right;
         err = err.max((left + right - arena[whole + z]).abs());
     }
-    let tol = if onset { 0.1 * TOL } else { TOL };
+    let tol = if onset { 0.1 * tol } else { tol };
     if err <= 15.0 * tol * 2.0 * half || kl - ks.0 < 2 {
         for (z, o) in out.iter_mut().enumerate() {
             let two = arena[sl + z] + arena[sr + z];
@@ -525,6 +916,7 @@ fn simpson(
     } else {
         simpson(
             c,
+            tol,
             arena,
             q,
             k,
@@ -533,6 +925,7 @@ fn simpson(
         );
         simpson(
             c,
+            tol,
             arena,
             q,
             k,
@@ -572,6 +965,153 @@ mod tests {
         let n = nodes();
         let total: f64 = n.iter().map(|(_, w)| w).sum::<f64>() / (n.len() - 1) as f64;
         assert!((total - 1.0).abs() < 1e-6, "{total}");
+    }
+
+    #[test]
+    fn the_normal_quantile_and_the_lobatto_rule_match_references() {
+        // Φ⁻¹ at p (Python 3's statistics.NormalDist().inv_cdf, Wichura's AS 241, 16 digits),
+        // through both tails and the centre of Acklam's approximation.
+        for (p, x) in [
+            (1e-9, -5.997_807_015_007_686_5),
+            (1e-4, -3.719_016_485_455_68),
+            (0.01, -2.326_347_874_040_840_8),
+            (0.024_25, -1.972_961_051_311_884_5),
+            (0.3, -0.524_400_512_708_040_7),
+            (0.5, 0.0),
+            (0.9, 1.281_551_565_544_600_8),
+            (0.999, 3.090_232_306_167_813),
+        ] {
+            let q = inverse_normal_cdf(p);
+            assert!((q - x).abs() <= 2e-9 * x.abs().max(1.0), "Φ⁻¹({p}) = {q}");
+        }
+        // Five-point Lobatto on [0, 1] integrates x^n exactly up to n = 7 (and not 8).
+        let nodes = [0.0, LOBATTO_X[0], LOBATTO_X[1], LOBATTO_X[2], 1.0];
+        for n in 0..=8 {
+            let q: f64 = (0..5).map(|i| LOBATTO_W[i] * nodes[i].powi(n)).sum();
+            let exact = 1.0 / (n + 1) as f64;
+            if n <= 7 {
+                assert!((q - exact).abs() < 1e-14, "x^{n}: {q}");
+            } else {
+                assert!((q - exact).abs() > 1e-6, "x^{n}: {q}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_pieces_agree_with_the_converged_columns() {
+        // Random Gaussians (σ 2°–12°, means within 15° of a random marker, ρ up to ±0.6) at
+        // random head positions in the three kinds of frame: the pieces between kinks agree
+        // with the columns integrated to 1e-9 within 1e-3 (the accuracy kept from the adaptive
+        // version; on the study's frames the largest error is 7.9e-4, BENCHMARKS.md).
+        let markers = Car::new(&Config::default().car).unwrap().markers().clone();
+        let zones = ZoneSet::from_markers(&markers).unwrap();
+        let ids: Vec<u32> = markers.iter().map(|m| m.id).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut work = MassWorkspace::default();
+        let (mut a, mut b) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+        let angles = |d: Vector3<f64>| ((-d.x).atan2(-d.z), d.y.asin());
+        let mut worst = 0.0f64;
+        for case in 0..36 {
+            let head = Point3::new(
+                rng.random_range(-0.05..0.05),
+                rng.random_range(0.0..0.1),
+                rng.random_range(0.65..0.85),
+            );
+            let frame = match case % 3 {
+                0 => TargetFrame::Camera,
+                1 => TargetFrame::Rotated(nalgebra::Rotation3::from_euler_angles(0.05, -0.1, 0.02)),
+                _ => TargetFrame::Scaled(Vector3::new(0.45, 0.2, 0.25)),
+            };
+            let id = ids[rng.random_range(0..ids.len())];
+            let dir = (markers.get(id).unwrap().position_m - head).normalize();
+            // The marker's direction in model space.
+            let m = match &frame {
+                TargetFrame::Camera => dir,
+                TargetFrame::Rotated(r) => r.inverse() * dir,
+                TargetFrame::Scaled(s) => dir.component_div(s).normalize(),
+            };
+            let (t, p) = angles(m);
+            let g = AngleGaussian {
+                dist: GazeDistribution {
+                    theta: t + rng.random_range(-15f64..15.0).to_radians(),
+                    phi: p + rng.random_range(-15f64..15.0).to_radians(),
+                    sd_theta: rng.random_range(2f64..12.0).to_radians(),
+                    sd_phi: rng.random_range(2f64..12.0).to_radians(),
+                },
+                rho: if case % 2 == 0 {
+                    0.0
+                } else {
+                    rng.random_range(-0.6..0.6)
+                },
+            };
+            zones.masses_of(&g, &frame, &head, &mut work, &mut a);
+            zones.masses_converged_of(&g, &frame, &head, &mut work, &mut b);
+            assert!((a.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            for (x, y) in a.iter().zip(&b) {
+                worst = worst.max((x - y).abs());
+                assert!((x - y).abs() < 1e-3, "{g:?} {frame:?}: {a:?} vs {b:?}");
+            }
+        }
+        eprintln!("largest difference pieces − converged: {worst:.2e}");
+        assert!(worst > 0.0, "the methods are distinct");
+    }
+
+    #[test]
+    fn the_cached_triangulation_is_the_delaunay_one() {
+        // After small head movements the kept triangles still pass as Delaunay only when they
+        // are: the vertices from the cache equal a fresh search's.
+        let markers = Car::new(&Config::default().car).unwrap().markers().clone();
+        let zones = ZoneSet::from_markers(&markers).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut cached = CellGeometry::default();
+        let mut units = Vec::new();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let mut head = Point3::new(0.0, 0.05, 0.75);
+        for step in 0..60 {
+            // Millimetres of movement, and every tenth step a jump of centimetres.
+            let r = if step % 10 == 9 { 0.08 } else { 0.003 };
+            head += Vector3::new(
+                rng.random_range(-r..r),
+                rng.random_range(-r..r),
+                rng.random_range(-r..r),
+            );
+            zones.marker_directions(&head, &mut units);
+            cached.update(&units);
+            let mut fresh = CellGeometry::default();
+            fresh.update(&units);
+            assert_eq!(cached.triangle_count(), 2 * units.len() - 4);
+            cached.kinks(
+                &units,
+                &zones.marker_zone,
+                zones.cutoff_cos,
+                &TargetFrame::Camera,
+                &mut a,
+            );
+            fresh.kinks(
+                &units,
+                &zones.marker_zone,
+                zones.cutoff_cos,
+                &TargetFrame::Camera,
+                &mut b,
+            );
+            let key = |v: &Vec<Kink>| {
+                let mut k: Vec<[i64; 4]> = v
+                    .iter()
+                    .map(|(p, t)| {
+                        let r = |x: f64| (x * 1e9).round() as i64;
+                        [r(p.x), r(p.y), r(p.z), i64::from(*t)]
+                    })
+                    .collect();
+                k.sort_unstable();
+                k
+            };
+            assert_eq!(key(&a), key(&b));
+        }
+        assert!(
+            cached.searches > 1 && cached.searches < 60,
+            "{}",
+            cached.searches
+        );
     }
 
     #[test]
