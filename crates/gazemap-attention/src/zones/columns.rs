@@ -478,14 +478,7 @@ impl ZoneSet {
                 work.kinks_at = Some((*head_camera, *frame));
                 work.kink_updates += 1;
             }
-            let mean_camera = to_camera(frame, -cp * st, sp, -cp * ct);
-            let reach = lipschitz * KINK_R * (d.sd_theta + 1.42 * d.sd_phi);
-            breaks_of(
-                g,
-                frame,
-                (&work.kinks, &mean_camera, reach),
-                &mut work.breaks,
-            );
+            breaks_of(g, frame, &work.kinks, &mut work.breaks);
             // The columns at the breaks (t = 0 and 1 carry no weight), then the pieces.
             let nb = work.breaks.len();
             let arena = &mut work.arena;
@@ -612,30 +605,34 @@ fn simpson_all(
 }
 
 /// The kinks' positions `t = Φ(u/2)` in the θ quadrature of the Gaussian `g` (sorted, with
-/// their tangency flags): each kink (camera frame) within `reach` of the mean's direction, in
-/// model angles, kept where it lies within the whitened radius [`KINK_R`] (u in σθ, the φ
+/// their tangency flags): each kink (camera frame) in model angles, kept where it lies within the whitened radius [`KINK_R`] (u in σθ, the φ
 /// offset from its column's conditional mean in that column's σ), in both of its
 /// representations (θ, φ) and (θ ± π, ±π − φ) (a column's window may run over the pole).
-fn breaks_of(
-    g: &AngleGaussian,
-    frame: &TargetFrame,
-    (kinks, mean_camera, reach): (&[Kink], &Vector3<f64>, f64),
-    out: &mut Vec<(f64, bool)>,
-) {
+fn breaks_of(g: &AngleGaussian, frame: &TargetFrame, kinks: &[Kink], out: &mut Vec<(f64, bool)>) {
     out.clear();
-    // A kink inside the whitened radius is within `reach` of the mean's direction (camera).
-    let near = if reach < PI { reach.cos() } else { -2.0 };
     let d = &g.dist;
+    // A point within the whitened radius is within |Δθ| + |Δφ| ≤ R (σθ + 1.42 σφ) of the
+    // mean's direction in model space (|Δφ| ≤ R (σφ√(1 − ρ²) + |ρ|σφ)), in either
+    // representation: a dot product rejects the others before their angles are taken.
+    let reach = KINK_R * (d.sd_theta + 1.42 * d.sd_phi);
+    let near = if reach < PI { reach.cos() } else { -2.0 };
+    let (st, ct) = d.theta.sin_cos();
+    let (sp, cp) = d.phi.sin_cos();
+    let mean = Vector3::new(-cp * st, sp, -cp * ct);
+    let inverse = match frame {
+        TargetFrame::Rotated(r) => r.inverse(),
+        _ => nalgebra::Rotation3::identity(),
+    };
     let sd_cond = d.sd_phi * (1.0 - g.rho * g.rho).sqrt();
     for (p, tangent) in kinks {
-        if p.dot(mean_camera) < near {
-            continue;
-        }
         let m = match frame {
             TargetFrame::Camera => *p,
-            TargetFrame::Rotated(r) => r.inverse() * p,
+            TargetFrame::Rotated(_) => inverse * p,
             TargetFrame::Scaled(s) => p.component_div(s),
         };
+        if m.dot(&mean) < near * m.norm() {
+            continue;
+        }
         let theta = (-m.x).atan2(-m.z);
         let phi = m.y.atan2(m.x.hypot(m.z));
         let other = if phi >= 0.0 { PI - phi } else { -PI - phi };
