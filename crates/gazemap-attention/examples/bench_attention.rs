@@ -5,7 +5,10 @@
 //! `gazemap attend --mode stream` ([`StreamAttention`]) and as `gazemap predict --markers`
 //! ([`RunningAttention`], with the record's "attention" object serialized). Wall and CPU time
 //! (the process's user + system time from /proc/self/stat, Linux; other sessions may share
-//! the cores) are printed; the zone masses also by the reference grid, on fewer frames.
+//! the cores) are printed; the zone masses also on consecutive frames (least of 3 runs), with
+//! their columns and breaks per frame, against the converged columns (the largest error, on
+//! every 329th frame) and by the reference grid, on fewer frames. `MASSES_ONLY=1` stops after
+//! the zone masses.
 //!
 //! `cargo run --release -p gazemap-attention --example bench_attention [DRIVERS]`
 
@@ -133,9 +136,9 @@ fn main() {
             std::hint::black_box(zones.masses_of_frame(f, &mut work));
         }
     });
-    let (columns, searches, breaks) = work.counters();
+    let (columns, updates, breaks) = work.counters();
     println!(
-        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames; {:.1} columns per frame, kinks found again at {searches} frames, {:.1} breaks per frame)",
+        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames; {:.1} columns per frame, kinks found again at {updates} frames, {:.1} breaks per frame)",
         wall * 1e6 / sample.len() as f64,
         cpu * 1e6 / sample.len() as f64,
         sample.len(),

@@ -94,7 +94,9 @@ pub struct MassWorkspace {
 }
 
 impl MassWorkspace {
-    /// Columns evaluated so far and triangulation searches (the benchmark's counters).
+    /// The benchmark's counters, since the workspace was made: columns evaluated, frames whose
+    /// kinks were found again (a new head position or frame map), and breaks of the θ
+    /// quadrature (pieces' ends).
     pub fn counters(&self) -> (usize, usize, usize) {
         (self.columns, self.kink_updates, self.breaks_total)
     }
