@@ -1056,6 +1056,53 @@ mod tests {
     }
 
     #[test]
+    fn two_and_three_markers_have_their_kinks() {
+        // Zone sets of 2 and 3 markers (no Delaunay triangle, and one): the cut-off points on
+        // their bisectors are still breaks, and the pieces agree with the converged columns.
+        let all = Car::new(&Config::default().car).unwrap().markers().clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let head = Point3::new(0.0, 0.05, 0.75);
+        for ids in [vec![1u32, 2], vec![1, 14, 19]] {
+            let set =
+                gazemap_formats::MarkerSet::new(ids.iter().map(|&i| all.get(i).unwrap().clone()))
+                    .unwrap();
+            let zones = ZoneSet::from_markers(&set).unwrap();
+            let mut work = MassWorkspace::default();
+            let (mut a, mut b) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+            let dir = (all.get(ids[0]).unwrap().position_m - head).normalize();
+            let (t, p) = ((-dir.x).atan2(-dir.z), dir.y.asin());
+            for _ in 0..6 {
+                let g = AngleGaussian::independent(GazeDistribution {
+                    theta: t + rng.random_range(-15f64..15.0).to_radians(),
+                    phi: p + rng.random_range(-15f64..15.0).to_radians(),
+                    sd_theta: rng.random_range(3f64..10.0).to_radians(),
+                    sd_phi: rng.random_range(3f64..10.0).to_radians(),
+                });
+                zones.masses_of(&g, &TargetFrame::Camera, &head, &mut work, &mut a);
+                zones.masses_converged_of(&g, &TargetFrame::Camera, &head, &mut work, &mut b);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-3, "{ids:?} {g:?}: {a:?} vs {b:?}");
+                }
+            }
+            let mut kinks = Vec::new();
+            let mut units = Vec::new();
+            zones.marker_directions(&head, &mut units);
+            work.cells.update(&units);
+            work.cells.kinks(
+                &units,
+                &zones.marker_zone,
+                zones.cutoff_cos,
+                &TargetFrame::Camera,
+                &mut kinks,
+            );
+            assert!(
+                kinks.iter().any(|k| !k.1),
+                "{ids:?}: no cut-off point on a bisector"
+            );
+        }
+    }
+
+    #[test]
     fn the_cached_triangulation_is_the_delaunay_one() {
         // After small head movements the kept triangles still pass as Delaunay only when they
         // are: the vertices from the cache equal a fresh search's.

@@ -161,6 +161,11 @@ impl CellGeometry {
                 self.edges.push((i, j, group[0].2, group[0].2));
             }
         }
+        if n == 2 {
+            // Two markers: no triangle, and their bisector is one whole cell edge (the far
+            // corner i itself makes the edge test pass everywhere on it).
+            self.edges.push((0, 1, 0, 0));
+        }
         let mut adj: Vec<(usize, usize)> = self
             .edges
             .iter()
