@@ -124,7 +124,7 @@ pub struct RenderArgs {
     #[arg(
         long,
         value_name = "THETA,PHI",
-        default_value = "-23.41,14.51",
+        default_value_t = default_road_direction_deg(),
         allow_hyphen_values = true
     )]
     pub road_direction_deg: String,
@@ -237,6 +237,12 @@ fn read_photo(path: &Path, camera: &SceneCamera) -> anyhow::Result<Rgb> {
         height,
         data: img.into_raw(),
     })
+}
+
+/// `--road-direction-deg`'s default: the library's [`gazemap_maps::DEFAULT_ROAD_DIRECTION_DEG`].
+fn default_road_direction_deg() -> String {
+    let [theta, phi] = gazemap_maps::DEFAULT_ROAD_DIRECTION_DEG;
+    format!("{theta},{phi}")
 }
 
 pub(crate) fn parse_direction(s: &str) -> Result<Vector3<f64>, UsageError> {

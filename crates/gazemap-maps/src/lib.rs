@@ -34,4 +34,4 @@ pub use error::MapError;
 pub use map::{FrameMap, MapOptions, MapScene, MapSceneRef, accumulate};
 pub use render::DEFAULT_Y4M_FPS;
 pub use scene::{RayTable, SceneCamera};
-pub use surface::{DEFAULT_ROAD_CAMERA_HEIGHT_M, PlaneKind, Surface};
+pub use surface::{DEFAULT_ROAD_CAMERA_HEIGHT_M, DEFAULT_ROAD_DIRECTION_DEG, PlaneKind, Surface};

@@ -30,6 +30,12 @@ use nalgebra::{Matrix3, Point2, Point3, Unit, Vector3};
 /// metres: the default of `gazemap render --surface road`.
 pub const DEFAULT_ROAD_CAMERA_HEIGHT_M: f64 = 1.35;
 
+/// The example car's forward road direction as gaze angles `[θ, φ]` in degrees in the
+/// driver-camera frame (`docs/conventions.md`): the optical axis of its road camera
+/// (`examples/road_camera.json`, mounted looking straight down the road), rounded to 0.01°.
+/// The default of `gazemap render --road-direction-deg` and of the demo's map shares.
+pub const DEFAULT_ROAD_DIRECTION_DEG: [f64; 2] = [-23.41, 14.51];
+
 use crate::MapError;
 use crate::scene::SceneCamera;
 

@@ -94,6 +94,26 @@ fn sample_directions(density: &DirectionDensity, n: usize, seed: u64) -> Vec<Vec
         .collect()
 }
 
+/// The library's road-direction default is the example road camera's optical axis (the
+/// camera looks down the road), in the gaze angles of `docs/conventions.md`, to its 0.01°.
+#[test]
+fn default_road_direction_is_the_example_road_cameras_axis() {
+    let road = camera_file("road_camera.json");
+    let axis = road.direction_in_driver_camera(&Vector3::z());
+    let angles = gazemap_geometry::GazeAngles::from_direction(&axis).unwrap();
+    let [theta, phi] = gazemap_maps::DEFAULT_ROAD_DIRECTION_DEG;
+    assert!(
+        (angles.theta.to_degrees() - theta).abs() < 0.005,
+        "θ {}",
+        angles.theta.to_degrees()
+    );
+    assert!(
+        (angles.phi.to_degrees() - phi).abs() < 0.005,
+        "φ {}",
+        angles.phi.to_degrees()
+    );
+}
+
 #[test]
 fn pixel_solid_angles_sum_to_the_pinhole_closed_form() {
     // A pinhole w × h at focal f subtends Ω = 4 asin(sin a sin b), tan a = w/2f, tan b = h/2f
