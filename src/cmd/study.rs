@@ -319,12 +319,15 @@ impl ModelArgs {
 /// pose error of both against the truth (median and p95 per phase) and the share of missing
 /// frames. Writes from_video.md, video/ and noise_model/ (each a report as above) and data/
 /// (frames_video.csv, frames_noise_model.csv, labels.csv, markers.json, study.toml).
+/// --video-drivers, --video-frame-rate-hz and --video-study make that study smaller (or
+/// another); --video-camera and --video-headband render your own camera and headband.
 ///
 /// Examples:
 ///   gazemap demo
 ///   gazemap demo --out demo --quick
 ///   gazemap demo --preset paper --out demo-paper
 ///   gazemap demo --from-video --out demo-video
+///   gazemap demo --from-video --video-drivers 2 --video-frame-rate-hz 5 --out demo-video-quick
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct DemoArgs {
@@ -343,6 +346,8 @@ pub struct DemoArgs {
     /// model, with the pose error of both against the truth (a few minutes in release).
     #[arg(long, conflicts_with = "quick")]
     pub from_video: bool,
+    #[command(flatten)]
+    pub video: crate::cmd::video::FromVideoArgs,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -702,6 +707,7 @@ fn demo_from_video(args: &DemoArgs) -> anyhow::Result<ExitCode> {
     crate::cmd::video::demo_from_video(
         &args.out,
         args.seed,
+        &args.video,
         || {
             Ok(EvaluationOptions {
                 model: model.params()?,

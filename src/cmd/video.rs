@@ -211,15 +211,80 @@ pub(crate) fn join_headpose_labels(records: &[FrameRecord], file: &LabelsFile) -
 }
 
 /// The reduced study of `demo --from-video`: 4 drivers (2 male), each marker looked at once per
-/// phase, at 15 frames per second — about 4 600 frames, a few minutes of rendering and
+/// phase, at 15 frames per second — 9 724 frames at the default seed, a few minutes of rendering and
 /// detection in release on 2 cores (BENCHMARKS.md).
 pub(crate) const FROM_VIDEO_STUDY: &str =
     "[study]\nlooks_per_marker = 1\nframe_rate_hz = 15.0\n[drivers]\ncount = 4\nmale = 2\n";
+
+/// The study, camera and headband of `gazemap demo --from-video` (flags of `gazemap demo`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct FromVideoArgs {
+    /// With --from-video: a study file (TOML) instead of the reduced study; keys it leaves out
+    /// take the default study's values, as in `gazemap simulate --config`.
+    #[arg(long, value_name = "STUDY_TOML", requires = "from_video")]
+    pub video_study: Option<PathBuf>,
+    /// With --from-video: the number of drivers (at least 2, for leave-one-driver-out; half of
+    /// them male, rounded down), instead of the study's 4. Fewer drivers: a quicker check.
+    #[arg(long, value_name = "N", requires = "from_video")]
+    pub video_drivers: Option<u32>,
+    /// With --from-video: the camera frame rate, Hz, instead of the study's 15 (at least one
+    /// frame per fixation: 2 Hz is the lowest the default protocol allows). Every frame is
+    /// rendered and detected, so the run time is proportional to it.
+    #[arg(long, value_name = "HZ", requires = "from_video")]
+    pub video_frame_rate_hz: Option<f64>,
+    /// With --from-video: the driver camera of the video (default: examples/driver_camera.json).
+    #[arg(long, value_name = "CAMERA_JSON", requires = "from_video")]
+    pub video_camera: Option<PathBuf>,
+    /// With --from-video: the headband of the video (default: examples/headband.json, the
+    /// simulator's layout).
+    #[arg(long, value_name = "HEADBAND_JSON", requires = "from_video")]
+    pub video_headband: Option<PathBuf>,
+}
+
+impl FromVideoArgs {
+    /// The study of the run: the reduced study (or `--video-study`), with the drivers, frame
+    /// rate and seed given; checked, so a bad value is a clear error before any rendering.
+    pub(crate) fn config(&self, seed: Option<u64>) -> anyhow::Result<Config> {
+        let mut config = match &self.video_study {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| {
+                    UsageError(format!("cannot read --video-study {}: {e}", path.display()))
+                })?;
+                Config::from_toml_str(&text, &path.display().to_string())
+                    .with_context(|| format!("--video-study {}", path.display()))?
+            }
+            None => Config::from_toml_str(FROM_VIDEO_STUDY, "demo --from-video")?,
+        };
+        if let Some(n) = self.video_drivers {
+            if n < 2 {
+                return Err(UsageError(format!(
+                    "--video-drivers {n}: the leave-one-driver-out evaluation needs at least 2"
+                ))
+                .into());
+            }
+            config.drivers.count = n;
+            config.drivers.male = n / 2;
+        }
+        if let Some(hz) = self.video_frame_rate_hz {
+            config.study.frame_rate_hz = hz;
+        }
+        if let Some(seed) = seed {
+            config.study.seed = seed;
+        }
+        config.check().map_err(|e| {
+            UsageError(format!(
+                "the study of --from-video (with --video-drivers / --video-frame-rate-hz): {e}"
+            ))
+        })?;
+        Ok(config)
+    }
+}
 
 /// `gazemap demo --from-video`.
 pub(crate) fn demo_from_video(
     out: &Path,
     seed: Option<u64>,
+    video: &FromVideoArgs,
     options_of: impl Fn() -> anyhow::Result<EvaluationOptions>,
     evaluate_and_write: impl Fn(
         &[FrameRecord],
@@ -229,13 +294,13 @@ pub(crate) fn demo_from_video(
     ) -> anyhow::Result<(gazemap_study::Evaluation, Vec<PathBuf>)>,
 ) -> anyhow::Result<std::process::ExitCode> {
     let started = Instant::now();
-    let mut config = Config::from_toml_str(FROM_VIDEO_STUDY, "demo --from-video")?;
-    if let Some(seed) = seed {
-        config.study.seed = seed;
-    }
+    let config = video.config(seed)?;
     let options = options_of()?;
+    let (camera, model) = camera_and_headband(
+        video.video_camera.as_deref(),
+        video.video_headband.as_deref(),
+    )?;
     let study = simulate(&config).context("simulating the study")?;
-    let (camera, model) = camera_and_headband(None, None)?;
     let frames: Vec<VideoFrame> = video_labels(&study);
     let bar = progress_bar(frames.len() as u64, "frames rendered, detected and fused");
     let done = AtomicUsize::new(0);
@@ -292,6 +357,7 @@ pub(crate) fn demo_from_video(
     written.extend(w);
 
     let text = comparison_markdown(
+        camera.image_size(),
         &video_eval,
         &noise_eval,
         &video_errors,
@@ -316,6 +382,7 @@ pub(crate) fn demo_from_video(
 
 /// The report of `demo --from-video`: pose errors of both paths, then Table I of both.
 fn comparison_markdown(
+    size: gazemap_geometry::ImageSize,
     video: &gazemap_study::Evaluation,
     noise: &gazemap_study::Evaluation,
     video_errors: &[PoseErrorSummary],
@@ -327,7 +394,9 @@ fn comparison_markdown(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# From video to Table I\n\n{frames} frames rendered (1280×720, the headband at the true poses), detected and fused in {video_s:.1} s ({:.1} frames/s).\n",
+        "# From video to Table I\n\n{frames} frames rendered ({}×{}, the headband at the true poses), detected and fused in {video_s:.1} s ({:.1} frames/s).\n",
+        size.width,
+        size.height,
         frames as f64 / video_s.max(1e-9)
     );
     let _ = writeln!(
