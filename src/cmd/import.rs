@@ -14,10 +14,10 @@ use gazemap_formats::import::generic::{GenericOptions, GenericReader};
 use gazemap_formats::import::mediapipe::{FlatLayout, MediaPipeCsvReader, MediaPipeJsonlReader};
 use gazemap_formats::import::openface::{OpenFaceOptions, OpenFaceReader};
 use gazemap_formats::import::{
-    AngleUnit, Axes, Convention, EulerOrder, ImportOptions, ImportOutcome, LengthUnit, TrackerRow,
-    open_input, to_frame_records,
+    AngleUnit, Axes, Convention, EulerOrder, ImportOptions, LengthUnit, import_frames_file,
+    open_input,
 };
-use gazemap_formats::{FormatError, check_output, read_labels, write_frames};
+use gazemap_formats::{check_output, read_labels};
 
 use crate::cmd::args::{PhaseArg, flag_of};
 use crate::exit::{BAD_INPUT, UsageError};
@@ -240,7 +240,7 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<ExitCode> {
                 },
             )?;
             (
-                run(reader, &options)?,
+                import_frames_file(reader, &options, &common.out)?,
                 gazemap_formats::import::openface::OPENFACE_CONVENTION.to_string(),
             )
         }
@@ -256,15 +256,20 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<ExitCode> {
                 }
             });
             let outcome = match format {
-                MediaPipeFormat::Csv => run(MediaPipeCsvReader::new(path, input)?, &options)?,
+                MediaPipeFormat::Csv => import_frames_file(
+                    MediaPipeCsvReader::new(path, input)?,
+                    &options,
+                    &common.out,
+                )?,
                 MediaPipeFormat::Jsonl => {
                     let layout = match a.flat_layout {
                         LayoutArg::ColumnMajor => FlatLayout::ColumnMajor,
                         LayoutArg::RowMajor => FlatLayout::RowMajor,
                     };
-                    run(
+                    import_frames_file(
                         MediaPipeJsonlReader::new(path, BufReader::new(input), layout),
                         &options,
+                        &common.out,
                     )?
                 }
             };
@@ -290,11 +295,13 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<ExitCode> {
                     min_confidence: a.min_confidence,
                 },
             )?;
-            (run(reader, &options)?, convention.to_string())
+            (
+                import_frames_file(reader, &options, &common.out)?,
+                convention.to_string(),
+            )
         }
     };
     let elapsed = started.elapsed().as_secs_f64();
-    write_frames(&common.out, &outcome.records)?;
 
     let mut stderr = std::io::stderr().lock();
     for e in outcome.errors.iter().take(common.max_errors) {
@@ -312,7 +319,7 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<ExitCode> {
     writeln!(stdout, "convention: {convention}")?;
     writeln!(
         stdout,
-        "read {} records in {elapsed:.2} s: {} frames written, {} with a head pose, {} missing \
+        "read {} records, converted and written in {elapsed:.2} s: {} frames written, {} with a head pose, {} missing \
          ({} tracker failures, {} below the confidence threshold, {} from rejected records or unmatched labels)",
         s.read,
         s.written,
@@ -346,11 +353,4 @@ pub fn import(args: &ImportArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
-}
-
-fn run(
-    rows: impl Iterator<Item = Result<TrackerRow, FormatError>>,
-    options: &ImportOptions,
-) -> anyhow::Result<ImportOutcome> {
-    Ok(to_frame_records(rows, options)?)
 }

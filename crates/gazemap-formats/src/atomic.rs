@@ -105,6 +105,18 @@ where
     E: From<FormatError>,
     F: FnOnce(&mut dyn Write) -> Result<T, E>,
 {
+    write_atomic_file_with(path, |out| write(out))
+}
+
+/// [`write_atomic_with`] whose `write` gets the buffered file itself (the temporary file, or
+/// the special file written in place): a writer that streams a large output may hand it to
+/// another thread (it is `Send`) and sync what it has written as it goes
+/// ([`sync_written`]), so that the final sync before the rename has little left to do.
+pub(crate) fn write_atomic_file_with<T, E, F>(path: &Path, write: F) -> Result<T, E>
+where
+    E: From<FormatError>,
+    F: FnOnce(&mut BufWriter<fs::File>) -> Result<T, E>,
+{
     let (path, permissions) = match target(path)? {
         Target::Special => {
             let file = OpenOptions::new()
@@ -165,7 +177,7 @@ fn stage<T, E, F>(
 ) -> Result<(Staged, T), E>
 where
     E: From<FormatError>,
-    F: FnOnce(&mut dyn Write) -> Result<T, E>,
+    F: FnOnce(&mut BufWriter<fs::File>) -> Result<T, E>,
 {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -210,6 +222,18 @@ where
             .map_err(io_error(path, "cannot set the permissions of"))?;
     }
     Ok((staged, value))
+}
+
+/// Flushes `out` and, when it is a regular file (a temporary file of [`write_atomic_file_with`],
+/// not a pipe or a device), syncs its data to the disk: for a streaming writer, every few tens
+/// of megabytes, so that the sync before the rename does not wait for the whole file.
+pub(crate) fn sync_written(out: &mut BufWriter<fs::File>) -> std::io::Result<()> {
+    out.flush()?;
+    let file = out.get_ref();
+    if file.metadata()?.is_file() {
+        file.sync_data()?;
+    }
+    Ok(())
 }
 
 thread_local! {

@@ -419,7 +419,7 @@ pub fn read_frames(path: &Path, markers: Option<&MarkerSet>) -> Result<FramesFil
 /// Writes frames CSV rows to any writer, header first.
 ///
 /// Each row is formatted into one reused line buffer (shortest round-trip floats through
-/// `ryu`, integers through `itoa`): the same text as `f64`'s `Display`, at a few times its
+/// `zmij`, integers through `itoa`): the same text as `f64`'s `Display`, at a few times its
 /// speed, since this writer is the cost of every importer and of `headpose`. The driver id is
 /// quoted as the CSV rules require (a comma, a quote or a line break in it).
 pub struct FramesWriter<W: Write> {
@@ -427,7 +427,7 @@ pub struct FramesWriter<W: Write> {
     /// Whether rows carry the optional [`CALIBRATION_COLUMN`] (last).
     calibration: bool,
     line: Vec<u8>,
-    floats: ryu::Buffer,
+    floats: zmij::Buffer,
     ints: itoa::Buffer,
 }
 
@@ -441,17 +441,12 @@ impl<W: Write> FramesWriter<W> {
     /// `calibration` is true.
     pub fn with_columns(out: W, calibration: bool) -> std::io::Result<Self> {
         let mut out = std::io::BufWriter::with_capacity(1 << 16, out);
-        out.write_all(FRAME_COLUMNS.join(",").as_bytes())?;
-        if calibration {
-            out.write_all(b",")?;
-            out.write_all(CALIBRATION_COLUMN.as_bytes())?;
-        }
-        out.write_all(b"\n")?;
+        out.write_all(&header_line(calibration))?;
         Ok(Self {
             out,
             calibration,
             line: Vec::with_capacity(256),
-            floats: ryu::Buffer::new(),
+            floats: zmij::Buffer::new(),
             ints: itoa::Buffer::new(),
         })
     }
@@ -492,15 +487,63 @@ impl<W: Write> FramesWriter<W> {
     }
 }
 
+/// The header line of a frames CSV (with its line break), with the [`CALIBRATION_COLUMN`] last
+/// when `calibration`.
+pub(crate) fn header_line(calibration: bool) -> Vec<u8> {
+    let mut line = FRAME_COLUMNS.join(",").into_bytes();
+    if calibration {
+        line.push(b',');
+        line.extend_from_slice(CALIBRATION_COLUMN.as_bytes());
+    }
+    line.push(b'\n');
+    line
+}
+
+/// The fields of one frames CSV row, borrowed: a [`FrameRecord`] without an owned driver id,
+/// for writers that stream many rows of one driver (the importers) without a `String` per row.
+pub(crate) struct RowFields<'a> {
+    pub driver: &'a str,
+    pub phase: Phase,
+    pub frame: u64,
+    pub time_s: f64,
+    pub target: Option<u32>,
+    pub pose: Option<HeadPose>,
+    pub tags_used: u32,
+    pub residual: Option<f64>,
+    pub calibration: bool,
+}
+
 /// Appends one record's CSV line (with its line break) to `line`.
 fn push_record(
     line: &mut Vec<u8>,
-    floats: &mut ryu::Buffer,
+    floats: &mut zmij::Buffer,
     ints: &mut itoa::Buffer,
     r: &FrameRecord,
     calibration_column: bool,
 ) {
-    push_text_field(line, &r.driver);
+    let row = RowFields {
+        driver: &r.driver,
+        phase: r.phase,
+        frame: r.frame,
+        time_s: r.time_s,
+        target: r.target,
+        pose: r.pose,
+        tags_used: r.tags_used,
+        residual: r.residual,
+        calibration: r.calibration,
+    };
+    push_row(line, floats, ints, &row, calibration_column);
+}
+
+/// Appends one row's CSV line (with its line break) to `line`: the text of [`push_record`].
+pub(crate) fn push_row(
+    line: &mut Vec<u8>,
+    floats: &mut zmij::Buffer,
+    ints: &mut itoa::Buffer,
+    r: &RowFields<'_>,
+    calibration_column: bool,
+) {
+    push_text_field(line, r.driver);
     line.push(b',');
     line.extend_from_slice(r.phase.as_str().as_bytes());
     line.push(b',');
@@ -534,16 +577,18 @@ fn push_record(
     if let Some(v) = r.residual {
         push_float(line, floats, v.to_degrees());
     }
-    line.extend_from_slice(if r.is_missing() { b",1" } else { b",0" });
+    line.extend_from_slice(if r.pose.is_none() { b",1" } else { b",0" });
     if calibration_column {
         line.extend_from_slice(if r.calibration { b",1" } else { b",0" });
     }
     line.push(b'\n');
 }
 
-/// Appends `v` as `f64`'s `Display` writes it (shortest round-trip digits, no exponent), through
-/// `ryu` (which writes `1.0` for 1 and exponents outside about 1e-5..1e16).
-fn push_float(line: &mut Vec<u8>, buffer: &mut ryu::Buffer, v: f64) {
+/// Appends `v` as the writer always wrote it: `f64`'s `Display` (shortest round-trip digits, no
+/// exponent) through `zmij` (which writes `1.0` for 1 and exponents outside about 1e-5..1e16, and
+/// the digits `ryu`, the writer's former formatter, writes: a test checks both on 10⁶ values, a
+/// few times faster).
+fn push_float(line: &mut Vec<u8>, buffer: &mut zmij::Buffer, v: f64) {
     if !v.is_finite() {
         line.extend_from_slice(v.to_string().as_bytes());
         return;
@@ -603,7 +648,7 @@ pub fn write_frames<'a>(
             let chunks: Vec<Vec<u8>> = window
                 .par_chunks(WRITE_CHUNK)
                 .map(|chunk| {
-                    let (mut floats, mut ints) = (ryu::Buffer::new(), itoa::Buffer::new());
+                    let (mut floats, mut ints) = (zmij::Buffer::new(), itoa::Buffer::new());
                     let mut text = Vec::with_capacity(96 * chunk.len());
                     for r in chunk {
                         push_record(&mut text, &mut floats, &mut ints, r, calibration);
@@ -623,4 +668,68 @@ pub fn write_frames<'a>(
 /// Records [`write_frames`] formats before it writes (bounds its memory: about 100 bytes each).
 const WRITE_WINDOW: usize = 1 << 16;
 /// Records one parallel task of [`write_frames`] formats.
-const WRITE_CHUNK: usize = 4096;
+pub(crate) const WRITE_CHUNK: usize = 4096;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The writer's former float text (through `ryu`), the reference of [`push_float`].
+    fn push_float_ryu(line: &mut Vec<u8>, v: f64) {
+        if !v.is_finite() {
+            line.extend_from_slice(v.to_string().as_bytes());
+            return;
+        }
+        let mut buffer = ryu::Buffer::new();
+        let text = buffer.format_finite(v);
+        if text.contains('e') {
+            use std::io::Write as _;
+            let _ = write!(line, "{v}");
+        } else if let Some(integer) = text.strip_suffix(".0") {
+            line.extend_from_slice(integer.as_bytes());
+        } else {
+            line.extend_from_slice(text.as_bytes());
+        }
+    }
+
+    /// `zmij` writes the text `ryu` wrote, byte for byte, so files are unchanged: on 10⁶ seeded
+    /// values — random bit patterns (every exponent, subnormals), the ranges of the frames
+    /// columns (positions, angles, times with few digits), powers of ten around the switch to
+    /// exponents (1e-5, 1e16), integers, and the special values.
+    #[test]
+    fn zmij_writes_the_text_ryu_wrote() {
+        // SplitMix64, seeded.
+        let mut state = 0x2017_u64;
+        let mut next = move || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        let mut values = vec![0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+        values.extend((-30..30).flat_map(|e| {
+            let p = 10f64.powi(e);
+            [p, -p, p.next_up(), p.next_down(), 1.5 * p]
+        }));
+        for k in 0..1_000_000u64 {
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            values.push(match k % 5 {
+                0 => f64::from_bits(next()),
+                1 => (u - 0.5) * 2.0,                       // metres
+                2 => (u - 0.5) * 360.0,                     // degrees
+                3 => (k as f64 / 30.0 * 1e3).round() / 1e3, // times written with 3 decimals
+                _ => (next() % 100_000) as f64 - 50_000.0,  // integers
+            });
+        }
+        let mut buffer = zmij::Buffer::new();
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        for v in values {
+            got.clear();
+            want.clear();
+            push_float(&mut got, &mut buffer, v);
+            push_float_ryu(&mut want, v);
+            assert_eq!(got, want, "{v:e}");
+        }
+    }
+}

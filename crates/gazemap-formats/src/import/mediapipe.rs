@@ -89,16 +89,22 @@ pub struct MediaPipeJsonlReader<R: BufRead> {
     reader: R,
     line: u64,
     layout: FlatLayout,
-    buffer: String,
     done: bool,
+    /// The batch read and not parsed yet, and a spare one to read into.
+    pending: Option<LineBatch>,
+    spare: LineBatch,
     /// Rows parsed and not yet handed out (lines are parsed in parallel batches).
     ready: VecDeque<Result<TrackerRow, FormatError>>,
 }
 
-/// A line read, to parse, or what it already gave (a line that is not UTF-8, a read error).
-enum Slot {
-    Text(u64, String),
-    Done(Result<TrackerRow, FormatError>),
+/// Up to [`PARSE_BATCH`] lines read into one buffer (no allocation per line), to parse.
+#[derive(Default)]
+struct LineBatch {
+    bytes: Vec<u8>,
+    /// Each line's number and its range in `bytes` (line break excluded).
+    lines: Vec<(u64, std::ops::Range<usize>)>,
+    /// A read error after the last line: the stream ends with it.
+    error: Option<FormatError>,
 }
 
 /// What parsing one line needs: where it is, and the flat-matrix layout.
@@ -116,66 +122,100 @@ impl<R: BufRead> MediaPipeJsonlReader<R> {
             reader,
             line: 0,
             layout,
-            buffer: String::new(),
             done: false,
+            pending: None,
+            spare: LineBatch::default(),
             ready: VecDeque::new(),
         }
     }
 
-    /// Reads up to [`PARSE_BATCH`] lines and parses them in parallel, in order, into `ready`.
-    fn fill(&mut self) {
-        use rayon::prelude::*;
-        let mut slots = Vec::new();
-        while slots.len() < PARSE_BATCH && !self.done {
-            self.buffer.clear();
-            match self.reader.read_line(&mut self.buffer) {
+    /// Reads up to [`PARSE_BATCH`] lines into `batch` (its buffers reused).
+    fn read_batch(&mut self, batch: &mut LineBatch) {
+        batch.bytes.clear();
+        batch.lines.clear();
+        batch.error = None;
+        while batch.lines.len() < PARSE_BATCH && !self.done {
+            let start = batch.bytes.len();
+            match self.reader.read_until(b'\n', &mut batch.bytes) {
                 Ok(0) => self.done = true,
                 Ok(_) => {
                     self.line += 1;
-                    let text = self.buffer.trim();
-                    if !text.is_empty() {
-                        slots.push(Slot::Text(self.line, text.to_owned()));
+                    let mut end = batch.bytes.len();
+                    if batch.bytes[end - 1] == b'\n' {
+                        end -= 1;
                     }
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
-                    self.line += 1;
-                    // Not UTF-8: skip to the end of the line and go on.
-                    let mut skip = Vec::new();
-                    let _ = self.reader.read_until(b'\n', &mut skip);
-                    let at = self.context(self.line);
-                    slots.push(Slot::Done(Ok(TrackerRow::Rejected {
-                        frame: None,
-                        error: at.json_error(None, "the line is not valid UTF-8".into()),
-                    })));
+                    batch.lines.push((self.line, start..end));
                 }
                 Err(source) => {
                     self.done = true;
-                    slots.push(Slot::Done(Err(FormatError::Io {
+                    batch.error = Some(FormatError::Io {
                         path: self.path.clone(),
                         action: "cannot read",
                         source,
-                    })));
+                    });
                 }
             }
         }
-        let (path, layout) = (self.path.as_path(), self.layout);
-        let parsed: Vec<_> = slots
-            .into_par_iter()
-            .with_min_len(256)
-            .map(|slot| match slot {
-                Slot::Text(line, text) => Ok(LineContext { path, line, layout }.parse(&text)),
-                Slot::Done(row) => row,
-            })
-            .collect();
-        self.ready.extend(parsed);
     }
 
-    fn context(&self, line: u64) -> LineContext<'_> {
-        LineContext {
-            path: &self.path,
-            line,
-            layout: self.layout,
+    /// Parses the batch read before (in parallel, on rayon's threads) while this thread reads
+    /// the next one, and queues its rows in input order.
+    fn fill(&mut self) {
+        if self.pending.is_none() && !self.done {
+            let mut first = std::mem::take(&mut self.spare);
+            self.read_batch(&mut first);
+            self.pending = Some(first);
         }
+        let Some(current) = self.pending.take() else {
+            return;
+        };
+        let mut next = std::mem::take(&mut self.spare);
+        let mut parsed = Vec::new();
+        let more = !self.done;
+        let (path, layout) = (self.path.clone(), self.layout);
+        rayon::in_place_scope(|s| {
+            s.spawn(|_| parsed = current.parse(&path, layout));
+            if more {
+                self.read_batch(&mut next);
+            }
+        });
+        self.ready.extend(parsed.into_iter().map(Ok));
+        let mut current = current;
+        if let Some(e) = current.error.take() {
+            self.ready.push_back(Err(e));
+        }
+        self.spare = current;
+        if more {
+            self.pending = Some(next);
+        }
+    }
+}
+
+impl LineBatch {
+    /// The rows of the batch's lines, in order (blank lines give none).
+    fn parse(&self, path: &Path, layout: FlatLayout) -> Vec<TrackerRow> {
+        use rayon::prelude::*;
+        self.lines
+            .par_iter()
+            .with_min_len(256)
+            .filter_map(|(line, range)| {
+                let at = LineContext {
+                    path,
+                    line: *line,
+                    layout,
+                };
+                match std::str::from_utf8(&self.bytes[range.clone()]) {
+                    Ok(text) => {
+                        let text = text.trim();
+                        (!text.is_empty()).then(|| at.parse(text))
+                    }
+                    Err(_) => Some(TrackerRow::Rejected {
+                        frame: None,
+                        error: at.json_error(None, "the line is not valid UTF-8".into()),
+                    }),
+                }
+            })
+            .collect()
     }
 }
 
@@ -334,7 +374,7 @@ impl<R: BufRead> Iterator for MediaPipeJsonlReader<R> {
     type Item = Result<TrackerRow, FormatError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.ready.is_empty() && !self.done {
+        while self.ready.is_empty() && (self.pending.is_some() || !self.done) {
             self.fill();
         }
         self.ready.pop_front()
@@ -630,6 +670,48 @@ mod tests {
             rows.next().unwrap(),
             TrackerRow::Rejected { frame: None, .. }
         ));
+    }
+
+    /// A line that is not UTF-8 is rejected with its line number, and the lines after it are
+    /// read (blank lines skipped, a last line without a line break read too), across batches.
+    #[test]
+    fn a_line_that_is_not_utf8_is_rejected_and_the_next_one_read() {
+        let good = |frame: u64| {
+            format!(
+                "{{\"frame\": {frame}, \"matrix\": [[1,0,0,0],[0,1,0,0],[0,0,1,-60],[0,0,0,1]]}}\n"
+            )
+        };
+        let mut bytes = Vec::new();
+        for frame in 0..PARSE_BATCH as u64 + 10 {
+            if frame == 3 {
+                bytes.extend_from_slice(b"{\"frame\": 3, \"matrix\": \xff}\n\n");
+            }
+            bytes.extend_from_slice(good(frame).as_bytes());
+        }
+        bytes.pop(); // no line break after the last line
+        let rows: Vec<TrackerRow> =
+            MediaPipeJsonlReader::new(Path::new("mp.jsonl"), &bytes[..], FlatLayout::default())
+                .map(|r| r.unwrap())
+                .collect();
+        assert_eq!(rows.len(), PARSE_BATCH + 11);
+        match &rows[3] {
+            TrackerRow::Rejected { frame: None, error } => {
+                let text = error.to_string();
+                assert!(
+                    text.contains("mp.jsonl:4") && text.contains("UTF-8"),
+                    "{text}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        let frames: Vec<u64> = rows
+            .iter()
+            .filter_map(|r| match r {
+                TrackerRow::Frame(f) => Some(f.frame),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(frames, (0..PARSE_BATCH as u64 + 10).collect::<Vec<_>>());
     }
 
     #[test]

@@ -137,6 +137,149 @@ pub struct ImportOutcome {
 /// A frame's pose, or why it has none.
 type PoseOrReason = Result<Transform<DriverCamera, Head>, MissingReason>;
 
+/// One frame kept by an import: its index, its time when the file has one, and its pose or why
+/// it has none (`None` for a rejected record whose frame index could be read).
+type Entry = (u64, Option<f64>, Option<PoseOrReason>);
+
+/// The frames of an import as its rows arrive: counts, errors, and the frames in file order
+/// (the first of a repeated frame index kept).
+#[derive(Default)]
+struct Collector {
+    frames: Vec<Entry>,
+    /// Frame index → position in `frames`, built only once the indices stop increasing: a
+    /// tracker's file is in frame order, and while it is, a frame cannot repeat, `frames` is
+    /// sorted, and a binary search finds a frame.
+    position: Option<HashMap<u64, usize>>,
+    summary: ImportSummary,
+    errors: Vec<FormatError>,
+}
+
+impl Collector {
+    /// Takes one row.
+    fn push(&mut self, row: TrackerRow) {
+        self.summary.read += 1;
+        let (frame, time, pose) = match row {
+            TrackerRow::OtherFace => {
+                self.summary.other_faces += 1;
+                return;
+            }
+            TrackerRow::Rejected { frame, error } => {
+                self.summary.rejected += 1;
+                self.errors.push(error);
+                match frame {
+                    Some(f) => (f, None, None),
+                    None => return,
+                }
+            }
+            TrackerRow::Frame(f) => (f.frame, f.time_s, Some(f.pose)),
+        };
+        if self.position.is_none() && self.frames.last().is_some_and(|last| last.0 >= frame) {
+            self.position = Some(
+                self.frames
+                    .iter()
+                    .enumerate()
+                    .map(|(k, f)| (f.0, k))
+                    .collect(),
+            );
+        }
+        if let Some(position) = &mut self.position {
+            if position.contains_key(&frame) {
+                self.summary.duplicates += 1;
+                return;
+            }
+            position.insert(frame, self.frames.len());
+        }
+        self.frames.push((frame, time, pose));
+    }
+
+    /// True while every frame index so far is larger than the one before (the frames are then
+    /// in video order, with no repeat).
+    fn in_order(&self) -> bool {
+        self.position.is_none()
+    }
+
+    /// The head-pose frames, in video order (or in the labels' order), and the counts.
+    fn finish(mut self, options: &ImportOptions) -> ImportOutcome {
+        let mut out = ImportOutcome {
+            records: Vec::new(),
+            summary: std::mem::take(&mut self.summary),
+            errors: std::mem::take(&mut self.errors),
+        };
+        let (frames, position) = (self.frames, self.position);
+        let find = |frame: u64| match &position {
+            Some(position) => position.get(&frame).copied(),
+            None => frames.binary_search_by_key(&frame, |f| f.0).ok(),
+        };
+        match &options.labels {
+            Some(labels) => {
+                let mut used = 0usize;
+                let (records, without) = labelled_frames(labels, |video_frame| {
+                    find(video_frame).map(|k| {
+                        used += 1;
+                        count(&mut out.summary, &frames[k].2);
+                        MeasuredPose {
+                            pose: head_pose(&frames[k].2),
+                            tags_used: 0,
+                            residual: None,
+                        }
+                    })
+                });
+                out.summary.labels_without_frame = without;
+                out.summary.unlabelled = frames.len() - used;
+                out.records = records;
+            }
+            None => {
+                use rayon::prelude::*;
+                let mut frames = frames;
+                if position.is_some() {
+                    frames.sort_by_key(|f| f.0);
+                }
+                for (_, _, pose) in &frames {
+                    count(&mut out.summary, pose);
+                }
+                // The rotation to Euler angles (atan2s) and the records, in parallel: this loop
+                // was a fifth of the import's sequential time.
+                out.records = frames
+                    .par_iter()
+                    .with_min_len(4096)
+                    .map(|(frame, time, pose)| FrameRecord {
+                        driver: options.driver.clone(),
+                        phase: options.phase,
+                        frame: *frame,
+                        time_s: time.unwrap_or(*frame as f64 / options.fps),
+                        target: None,
+                        pose: head_pose(pose),
+                        tags_used: 0,
+                        residual: None,
+                        calibration: false,
+                    })
+                    .collect();
+            }
+        }
+        out.summary.written = out.records.len();
+        out.summary.with_pose = out.records.iter().filter(|r| r.pose.is_some()).count();
+        out
+    }
+}
+
+/// The head pose of a kept frame, if it has one.
+fn head_pose(pose: &Option<PoseOrReason>) -> Option<HeadPose> {
+    match pose {
+        Some(Ok(t)) => Some(HeadPose::from_camera_from_head(t)),
+        _ => None,
+    }
+}
+
+/// Counts a written frame by its pose or the reason it has none.
+fn count(summary: &mut ImportSummary, pose: &Option<PoseOrReason>) {
+    match pose {
+        Some(Ok(_)) => summary.with_pose += 1,
+        Some(Err(MissingReason::Failed)) => summary.failed += 1,
+        Some(Err(MissingReason::LowConfidence(_))) => summary.low_confidence += 1,
+        None => {}
+    }
+}
+
 /// Turns a tracker's rows into head-pose frames. An I/O error ends the import with that error;
 /// every other problem is counted, reported in [`ImportOutcome::errors`], and the import goes
 /// on.
@@ -144,107 +287,162 @@ pub fn to_frame_records(
     rows: impl Iterator<Item = Result<TrackerRow, FormatError>>,
     options: &ImportOptions,
 ) -> Result<ImportOutcome, FormatError> {
-    let mut out = ImportOutcome::default();
-    // frame index → (time, pose or reason; None for a rejected record)
-    let mut frames: Vec<(u64, Option<f64>, Option<PoseOrReason>)> = Vec::new();
-    // Frame index → position in `frames`, built only once the indices stop increasing: a
-    // tracker's file is in frame order, and while it is, a frame cannot repeat, `frames` is
-    // sorted, and a binary search finds a frame.
-    let mut position: Option<HashMap<u64, usize>> = None;
+    let mut collector = Collector::default();
     for row in rows {
-        let row = row?;
-        out.summary.read += 1;
-        let (frame, time, pose) = match row {
-            TrackerRow::OtherFace => {
-                out.summary.other_faces += 1;
-                continue;
-            }
-            TrackerRow::Rejected { frame, error } => {
-                out.summary.rejected += 1;
-                out.errors.push(error);
-                match frame {
-                    Some(f) => (f, None, None),
-                    None => continue,
+        collector.push(row?);
+    }
+    Ok(collector.finish(options))
+}
+
+/// Frames handed to the streaming writer at a time.
+const STREAM_CHUNK: usize = 8192;
+/// Bytes the streaming writer writes between two syncs of the temporary file.
+const SYNC_EVERY_BYTES: usize = 32 << 20;
+
+/// Why the streaming write of [`import_frames_file`] stopped early.
+enum StreamStop {
+    /// The frame indices stopped increasing: the frames must be sorted first.
+    OutOfOrder,
+    /// An I/O error (reading the input or writing the output).
+    Failed(FormatError),
+}
+
+impl From<FormatError> for StreamStop {
+    fn from(e: FormatError) -> Self {
+        StreamStop::Failed(e)
+    }
+}
+
+/// Imports a tracker's rows into the frames CSV at `path`, written atomically (temporary file,
+/// then rename) — the same bytes as [`to_frame_records`] followed by
+/// [`write_frames`](crate::write_frames), with its summary and errors (the returned
+/// [`ImportOutcome::records`] is empty: the frames are in the file).
+///
+/// Without labels, while the file's frame indices increase (a tracker's file is in frame
+/// order), the frames are formatted and written as they are read: a writer thread formats each
+/// chunk in parallel (rayon), writes it and syncs the temporary file every 32 MB, so reading,
+/// converting, writing and syncing overlap and the final sync has little left. When an index
+/// repeats or goes back, the partial file is dropped and the frames, all kept, are sorted and
+/// written as [`write_frames`](crate::write_frames) does; with labels the frames are joined
+/// first and written then. An I/O error leaves `path` as it was.
+pub fn import_frames_file(
+    rows: impl Iterator<Item = Result<TrackerRow, FormatError>>,
+    options: &ImportOptions,
+    path: &Path,
+) -> Result<ImportOutcome, FormatError> {
+    if options.labels.is_some() {
+        let outcome = to_frame_records(rows, options)?;
+        crate::write_frames(path, &outcome.records)?;
+        return Ok(ImportOutcome {
+            records: Vec::new(),
+            ..outcome
+        });
+    }
+    let mut collector = Collector::default();
+    let streamed = crate::atomic::write_atomic_file_with(path, |out| -> Result<(), StreamStop> {
+        std::thread::scope(|scope| {
+            let (chunks, received) = std::sync::mpsc::sync_channel::<Vec<Entry>>(4);
+            let writer = scope.spawn(move || write_stream(out, received, options));
+            let mut sent = 0;
+            let mut failed = None;
+            for row in rows {
+                match row {
+                    Ok(row) => collector.push(row),
+                    Err(e) => {
+                        failed = Some(e);
+                        break;
+                    }
+                }
+                if collector.in_order() && collector.frames.len() - sent >= STREAM_CHUNK {
+                    // A send fails only when the writer stopped on an error, reported below.
+                    let _ = chunks.send(collector.frames[sent..].to_vec());
+                    sent = collector.frames.len();
                 }
             }
-            TrackerRow::Frame(f) => (f.frame, f.time_s, Some(f.pose)),
-        };
-        if position.is_none() && frames.last().is_some_and(|last| last.0 >= frame) {
-            position = Some(frames.iter().enumerate().map(|(k, f)| (f.0, k)).collect());
-        }
-        if let Some(position) = &mut position {
-            if position.contains_key(&frame) {
-                out.summary.duplicates += 1;
-                continue;
+            let in_order = collector.in_order();
+            if in_order && failed.is_none() && sent < collector.frames.len() {
+                let _ = chunks.send(collector.frames[sent..].to_vec());
             }
-            position.insert(frame, frames.len());
-        }
-        frames.push((frame, time, pose));
-    }
-    let find = |frame: u64| match &position {
-        Some(position) => position.get(&frame).copied(),
-        None => frames.binary_search_by_key(&frame, |f| f.0).ok(),
-    };
-    let measured_of =
-        |pose: &Option<Result<Transform<DriverCamera, Head>, MissingReason>>| MeasuredPose {
-            pose: match pose {
-                Some(Ok(t)) => Some(HeadPose::from_camera_from_head(t)),
-                _ => None,
-            },
-            tags_used: 0,
-            residual: None,
-        };
-    let count = |summary: &mut ImportSummary, pose: &Option<Result<_, MissingReason>>| match pose {
-        Some(Ok(_)) => summary.with_pose += 1,
-        Some(Err(MissingReason::Failed)) => summary.failed += 1,
-        Some(Err(MissingReason::LowConfidence(_))) => summary.low_confidence += 1,
-        None => {}
-    };
-    match &options.labels {
-        Some(labels) => {
-            let mut used = 0usize;
-            let (records, without) = labelled_frames(labels, |video_frame| {
-                find(video_frame).map(|k| {
-                    used += 1;
-                    count(&mut out.summary, &frames[k].2);
-                    measured_of(&frames[k].2)
-                })
-            });
-            out.summary.labels_without_frame = without;
-            out.summary.unlabelled = frames.len() - used;
-            out.records = records;
-        }
-        None => {
-            use rayon::prelude::*;
-            let mut frames = frames;
-            if position.is_some() {
-                frames.sort_by_key(|f| f.0);
+            drop(chunks);
+            let written = writer.join().expect("the frames writer does not panic");
+            if let Some(e) = failed {
+                return Err(StreamStop::Failed(e));
             }
-            for (_, _, pose) in &frames {
-                count(&mut out.summary, pose);
+            if !in_order {
+                return Err(StreamStop::OutOfOrder);
             }
-            // The rotation to Euler angles (atan2s) and the records, in parallel: this loop
-            // was a fifth of the import's sequential time.
-            out.records = frames
-                .par_iter()
-                .with_min_len(4096)
-                .map(|(frame, time, pose)| FrameRecord {
-                    driver: options.driver.clone(),
-                    phase: options.phase,
-                    frame: *frame,
-                    time_s: time.unwrap_or(*frame as f64 / options.fps),
-                    target: None,
-                    pose: measured_of(pose).pose,
-                    tags_used: 0,
-                    residual: None,
-                    calibration: false,
-                })
-                .collect();
+            written.map_err(|e| StreamStop::Failed(crate::atomic::write_error(path)(e)))
+        })
+    });
+    match streamed {
+        Ok(()) => {
+            let mut summary = std::mem::take(&mut collector.summary);
+            for (_, _, pose) in &collector.frames {
+                count(&mut summary, pose);
+            }
+            summary.written = collector.frames.len();
+            Ok(ImportOutcome {
+                records: Vec::new(),
+                summary,
+                errors: collector.errors,
+            })
+        }
+        Err(StreamStop::Failed(e)) => Err(e),
+        Err(StreamStop::OutOfOrder) => {
+            let outcome = collector.finish(options);
+            crate::write_frames(path, &outcome.records)?;
+            Ok(ImportOutcome {
+                records: Vec::new(),
+                ..outcome
+            })
         }
     }
-    out.summary.written = out.records.len();
-    out.summary.with_pose = out.records.iter().filter(|r| r.pose.is_some()).count();
-    Ok(out)
+}
+
+/// The writer thread of [`import_frames_file`]: the header, then each chunk of frames formatted
+/// in parallel and written in order, the file synced every [`SYNC_EVERY_BYTES`].
+fn write_stream(
+    out: &mut std::io::BufWriter<std::fs::File>,
+    chunks: std::sync::mpsc::Receiver<Vec<Entry>>,
+    options: &ImportOptions,
+) -> std::io::Result<()> {
+    use rayon::prelude::*;
+    use std::io::Write;
+    out.write_all(&crate::frames::header_line(false))?;
+    let mut unsynced = 0usize;
+    for chunk in chunks {
+        let texts: Vec<Vec<u8>> = chunk
+            .par_chunks(crate::frames::WRITE_CHUNK / 2)
+            .map(|part| {
+                let (mut floats, mut ints) = (zmij::Buffer::new(), itoa::Buffer::new());
+                let mut text = Vec::with_capacity(128 * part.len());
+                for (frame, time, pose) in part {
+                    let row = crate::frames::RowFields {
+                        driver: &options.driver,
+                        phase: options.phase,
+                        frame: *frame,
+                        time_s: time.unwrap_or(*frame as f64 / options.fps),
+                        target: None,
+                        pose: head_pose(pose),
+                        tags_used: 0,
+                        residual: None,
+                        calibration: false,
+                    };
+                    crate::frames::push_row(&mut text, &mut floats, &mut ints, &row, false);
+                }
+                text
+            })
+            .collect();
+        for text in &texts {
+            out.write_all(text)?;
+            unsynced += text.len();
+        }
+        if unsynced >= SYNC_EVERY_BYTES {
+            crate::atomic::sync_written(out)?;
+            unsynced = 0;
+        }
+    }
+    out.flush()
 }
 
 /// The position of each column of `required` then `optional` in `header` (`None` for an
@@ -552,4 +750,121 @@ pub fn open_input(path: &Path) -> Result<Box<dyn std::io::Read>, FormatError> {
         source,
     })?;
     Ok(Box::new(std::io::BufReader::with_capacity(1 << 16, file)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::import::openface::{OpenFaceOptions, OpenFaceReader};
+
+    /// An OpenFace CSV of `frames` (1-based frame numbers as OpenFace writes them), with some
+    /// failed, low-confidence and malformed rows among them.
+    fn openface_text(frames: impl Iterator<Item = u64>) -> String {
+        let mut text = "frame, face_id, timestamp, confidence, success, pose_Tx, pose_Ty, pose_Tz, pose_Rx, pose_Ry, pose_Rz\n".to_owned();
+        for k in frames {
+            let t = k as f64 / 30.0;
+            let (confidence, success) = match k % 97 {
+                3 => (0.2, 1),
+                5 => (0.9, 0),
+                _ => (0.98, 1),
+            };
+            if k % 1009 == 7 {
+                text += &format!("{k}, 0, {t:.3}, 0.98, 1, x, 2, 600, 0, 0, 0\n");
+                continue;
+            }
+            text += &format!(
+                "{k}, 0, {t:.3}, {confidence}, {success}, {:.1}, {:.1}, {:.1}, {:.3}, {:.3}, {:.3}\n",
+                10.0 * t.sin(),
+                -20.0 + 5.0 * t.cos(),
+                600.0 + 30.0 * (t / 3.0).sin(),
+                0.1 * (t / 2.0).sin(),
+                0.5 * (t / 5.0).sin(),
+                0.05 * t.cos()
+            );
+        }
+        text
+    }
+
+    fn reader(text: &str) -> OpenFaceReader<&[u8]> {
+        OpenFaceReader::new(
+            Path::new("of.csv"),
+            text.as_bytes(),
+            OpenFaceOptions::default(),
+        )
+        .unwrap()
+    }
+
+    /// The streamed import writes the bytes of `to_frame_records` + `write_frames`, with the same
+    /// counts and errors: on a file in frame order (several stream chunks), and on one whose
+    /// indices repeat and go back (the fallback that sorts).
+    #[test]
+    fn the_streamed_import_writes_what_the_buffered_one_writes() {
+        let dir = tempfile::tempdir().unwrap();
+        let in_order: Vec<u64> = (1..=3 * STREAM_CHUNK as u64 + 123).collect();
+        let mut shuffled = in_order.clone();
+        shuffled.insert(20_000, 5); // a repeat
+        shuffled.swap(21_000, 21_500); // out of order
+        for (name, frames) in [("in order", in_order), ("out of order", shuffled)] {
+            let text = openface_text(frames.into_iter());
+            let options = ImportOptions::default();
+            let reference = to_frame_records(reader(&text), &options).unwrap();
+            let expected = dir.path().join("expected.csv");
+            crate::write_frames(&expected, &reference.records).unwrap();
+            let got = dir.path().join("got.csv");
+            let streamed = import_frames_file(reader(&text), &options, &got).unwrap();
+            assert!(streamed.records.is_empty());
+            assert_eq!(streamed.summary, reference.summary, "{name}");
+            assert_eq!(
+                streamed
+                    .errors
+                    .iter()
+                    .map(|e| e.to_string())
+                    .collect::<Vec<_>>(),
+                reference
+                    .errors
+                    .iter()
+                    .map(|e| e.to_string())
+                    .collect::<Vec<_>>(),
+                "{name}"
+            );
+            assert!(reference.summary.rejected > 0 && reference.summary.low_confidence > 0);
+            assert!(
+                std::fs::read(&got).unwrap() == std::fs::read(&expected).unwrap(),
+                "{name}: the files differ"
+            );
+        }
+    }
+
+    /// A read error in the middle of a streamed import leaves the output as it was (the
+    /// partial temporary file is removed).
+    #[test]
+    fn a_read_error_mid_stream_leaves_the_output_untouched() {
+        struct FailsAfter<'a>(&'a [u8]);
+        impl std::io::Read for FailsAfter<'_> {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                if self.0.is_empty() {
+                    return Err(std::io::Error::other("the disk went away"));
+                }
+                let n = buf.len().min(self.0.len()).min(4096);
+                buf[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("frames.csv");
+        std::fs::write(&out, "the old file\n").unwrap();
+        let text = openface_text(1..=2 * STREAM_CHUNK as u64);
+        let rows = OpenFaceReader::new(
+            Path::new("of.csv"),
+            FailsAfter(text.as_bytes()),
+            OpenFaceOptions::default(),
+        )
+        .unwrap();
+        let err = import_frames_file(rows, &ImportOptions::default(), &out).unwrap_err();
+        assert!(matches!(err, FormatError::Io { .. }), "{err}");
+        assert_eq!(std::fs::read_to_string(&out).unwrap(), "the old file\n");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "no temporary file is left");
+    }
 }
