@@ -2,6 +2,7 @@
 # Importer throughput: `gazemap import` on 1 M-row files (release build), end to end: read,
 # convert, write the frames CSV. Usage, from the repository root:
 #   cargo build --release && bench/import/run.sh [ROWS]
+#   GAZEMAP_BEFORE=/path/to/main/gazemap bench/import/run.sh 1000000   # side by side
 set -euo pipefail
 rows=${1:-1000000}
 bin=${GAZEMAP:-target/release/gazemap}
@@ -31,15 +32,44 @@ with open(f"{d}/mediapipe.jsonl", "w") as f:
         f.write('{"frame": %d, "timestamp_ms": %.1f, "matrix": [[%.6f, 0.0, %.6f, 1.5], [0.0, 1.0, 0.0, -2.0], [%.6f, 0.0, %.6f, -60.0], [0.0, 0.0, 0.0, 1.0]]}\n'
                 % (k, k * 1000 / 30, c, s, -s, c))
 PY
+# Each importer writes a new output file (as a user importing a recording does; replacing an
+# existing 120 MB output adds the unlink of the old one to the rename). With GAZEMAP_BEFORE set
+# (e.g. a release binary of main), each importer runs with both binaries back to back, the
+# outputs are compared byte for byte and the ratio is printed. CPU time is user + system, from
+# /usr/bin/time; the load average is printed before and after, since the machine may be shared.
+before=${GAZEMAP_BEFORE:-}
+runs=${RUNS:-2}
+one() {
+  local bin=$1 out=$2; shift 2
+  rm -f "$out"
+  /usr/bin/time -f "%e %U %S" -o "$dir/time" "$bin" import "$@" --out "$out" > /dev/null
+  read -r wall user sys < "$dir/time"
+  echo "$wall $(python3 -c "print(round($user + $sys, 2))")"
+}
 run() {
   local name=$1; shift
-  local start end
-  start=$(date +%s.%N)
-  "$bin" import "$@" --out "$dir/out.csv" > /dev/null
-  end=$(date +%s.%N)
-  python3 -c "import sys; s=float(sys.argv[2])-float(sys.argv[1]); print(f'{sys.argv[3]:<10} {int(sys.argv[4]):,} rows in {s:.2f} s: {int(sys.argv[4])/s/1e6:.2f} M rows/s')" "$start" "$end" "$name" "$rows"
+  for k in $(seq "$runs"); do
+    local new old=""
+    new=$(one "$bin" "$dir/new.csv" "$@")
+    if [ -n "$before" ]; then
+      old=$(one "$before" "$dir/old.csv" "$@")
+      cmp -s "$dir/old.csv" "$dir/new.csv" || { echo "$name: outputs differ" >&2; exit 1; }
+    fi
+    python3 - "$name" "$rows" "$new" "$old" <<'PY'
+import sys
+name, rows, new, old = sys.argv[1], int(sys.argv[2]), sys.argv[3].split(), sys.argv[4].split()
+wall, cpu = map(float, new)
+line = f"{name:<10} {rows:,} rows: {wall:.2f} s wall, {cpu:.2f} s CPU, {rows / wall / 1e6:.2f} M rows/s"
+if old:
+    ow, oc = map(float, old)
+    line += f" | before {ow:.2f} s wall, {oc:.2f} s CPU, {rows / ow / 1e6:.2f} M rows/s | {ow / wall:.2f}x faster, outputs identical"
+print(line)
+PY
+  done
 }
+echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
 run openface openface "$dir/openface.csv"
 run generic generic "$dir/generic.csv" --euler-order XYZ --angle-unit deg --length-unit mm \
   --camera-axes x-right,y-down,z-forward --head-axes x-left,y-down,z-backward
 run mediapipe mediapipe "$dir/mediapipe.jsonl"
+echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
