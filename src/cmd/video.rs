@@ -247,9 +247,7 @@ impl FromVideoArgs {
     pub(crate) fn config(&self, seed: Option<u64>) -> anyhow::Result<Config> {
         let mut config = match &self.video_study {
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| {
-                    UsageError(format!("cannot read --video-study {}: {e}", path.display()))
-                })?;
+                let text = gazemap_formats::read_text(path).context("reading --video-study")?;
                 Config::from_toml_str(&text, &path.display().to_string())
                     .with_context(|| format!("--video-study {}", path.display()))?
             }
