@@ -324,13 +324,16 @@ impl From<FormatError> for StreamStop {
 /// converting, writing and syncing overlap and the final sync has little left. When an index
 /// repeats or goes back, the partial file is dropped and the frames, all kept, are sorted and
 /// written as [`write_frames`](crate::write_frames) does; with labels the frames are joined
-/// first and written then. An I/O error leaves `path` as it was.
+/// first and written then. An I/O error leaves `path` as it was. A special file (a pipe, a
+/// device: written in place, where a partial write cannot be taken back) gets the frames only
+/// once they are all read.
 pub fn import_frames_file(
     rows: impl Iterator<Item = Result<TrackerRow, FormatError>>,
     options: &ImportOptions,
     path: &Path,
 ) -> Result<ImportOutcome, FormatError> {
-    if options.labels.is_some() {
+    let special = std::fs::metadata(path).is_ok_and(|m| !m.is_file());
+    if options.labels.is_some() || special {
         let outcome = to_frame_records(rows, options)?;
         crate::write_frames(path, &outcome.records)?;
         return Ok(ImportOutcome {
@@ -832,6 +835,12 @@ mod tests {
                 std::fs::read(&got).unwrap() == std::fs::read(&expected).unwrap(),
                 "{name}: the files differ"
             );
+            // A special file is written in place, once (the buffered path).
+            #[cfg(unix)]
+            {
+                let null = import_frames_file(reader(&text), &options, Path::new("/dev/null"));
+                assert_eq!(null.unwrap().summary, reference.summary, "{name}");
+            }
         }
     }
 
