@@ -335,7 +335,7 @@ pub(crate) fn demo_from_video(
     write_text_atomic(
         &data.join("study.toml"),
         &format!(
-            "# The reduced study of `gazemap demo --from-video` (all keys).\n\n{}",
+            "# The study of `gazemap demo --from-video` (all keys; the reduced study unless --video-study, --video-drivers or --video-frame-rate-hz changed it).\n\n{}",
             config.to_toml_string()
         ),
     )?;
