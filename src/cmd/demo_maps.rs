@@ -18,7 +18,7 @@ use gazemap_study::stream::Outcome;
 use gazemap_study::{GazeDistribution, Normalization, PredictOptions, RegionKind, StreamPredictor};
 use nalgebra::{Point3, Vector3};
 
-use crate::cmd::render::parse_direction;
+use crate::cmd::render::{default_road_direction_deg, parse_direction};
 
 /// The cabin camera of the demo (the example car's schematic view).
 const CABIN_CAMERA_JSON: &str = include_str!("../../examples/cabin_camera.json");
@@ -184,7 +184,7 @@ pub fn demo_maps(
             driving.len(),
             &mean_head,
             markers,
-            &parse_direction("-23.41,14.51")?,
+            &parse_direction(&default_road_direction_deg())?,
             DEFAULT_SHARE_RADIUS_DEG.to_radians(),
         );
         let mut notes = vec![format!(

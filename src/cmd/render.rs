@@ -240,7 +240,7 @@ fn read_photo(path: &Path, camera: &SceneCamera) -> anyhow::Result<Rgb> {
 }
 
 /// `--road-direction-deg`'s default: the library's [`gazemap_maps::DEFAULT_ROAD_DIRECTION_DEG`].
-fn default_road_direction_deg() -> String {
+pub(crate) fn default_road_direction_deg() -> String {
     let [theta, phi] = gazemap_maps::DEFAULT_ROAD_DIRECTION_DEG;
     format!("{theta},{phi}")
 }
