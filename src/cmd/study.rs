@@ -15,7 +15,7 @@ use clap::ValueEnum;
 use gazemap_formats::{
     FormatError, FrameRecord, MarkerSet, Phase, read_frames, write_frames, write_text_atomic,
 };
-use gazemap_study::conformal::{CalibrationOptions, ZoneRule};
+use gazemap_study::conformal::{CalibrationOptions, ConformalMethod, ZoneRule};
 use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
 use gazemap_study::pose_norm::PoseNormalization;
@@ -49,6 +49,30 @@ pub enum ZonesArg {
     PredictedMarker,
     /// One zone for every frame.
     Pooled,
+    /// A bin of the frame's normalized head yaw (5 bins) × pitch (3 bins).
+    HeadBins,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ConformalMethodArg {
+    /// The model of all training drivers predicts, its score against the quantile of the
+    /// held-out scores (an ellipse per frame).
+    Jackknife,
+    /// Driver-level jackknife+: every leave-one-driver-out model predicts each frame
+    /// (evaluate and demo only; not stored in a model file).
+    JackknifePlus,
+    /// Driver-level CV+ with --calibration-folds folds (evaluate and demo only).
+    CvPlus,
+}
+
+impl From<ConformalMethodArg> for ConformalMethod {
+    fn from(m: ConformalMethodArg) -> Self {
+        match m {
+            ConformalMethodArg::Jackknife => ConformalMethod::Jackknife,
+            ConformalMethodArg::JackknifePlus => ConformalMethod::JackknifePlus,
+            ConformalMethodArg::CvPlus => ConformalMethod::CvPlus,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -113,6 +137,8 @@ pub enum NoiseArg {
     /// Input-dependent noise: the log noise variance linear and quadratic in the normalized
     /// head pose, fitted with the kernel (docs/model.md, issue 12).
     Heteroscedastic,
+    /// Input-dependent noise with the linear basis only (6 weights per GP).
+    HeteroscedasticLinear,
 }
 
 impl From<NoiseArg> for NoiseModel {
@@ -120,6 +146,7 @@ impl From<NoiseArg> for NoiseModel {
         match n {
             NoiseArg::Homoscedastic => NoiseModel::Homoscedastic,
             NoiseArg::Heteroscedastic => NoiseModel::Heteroscedastic,
+            NoiseArg::HeteroscedasticLinear => NoiseModel::HeteroscedasticLinear,
         }
     }
 }
@@ -177,6 +204,7 @@ impl From<ZonesArg> for ZoneRule {
             ZonesArg::PredictedGroup => ZoneRule::PredictedGroup,
             ZonesArg::PredictedMarker => ZoneRule::PredictedMarker,
             ZonesArg::Pooled => ZoneRule::Pooled,
+            ZonesArg::HeadBins => ZoneRule::HeadBins,
         }
     }
 }
@@ -263,6 +291,10 @@ pub struct ModelArgs {
     /// --preset calibrated: held-out scores per training driver (a seeded sample).
     #[arg(long, value_name = "N", default_value_t = CalibrationOptions::default().scores_per_driver)]
     pub calibration_scores: usize,
+    /// --preset calibrated: how the held-out scores become regions (docs/model.md).
+    #[arg(long, value_enum,
+          default_value_t = flag_of(CalibrationOptions::default().method).expect("a flag"))]
+    pub conformal_method: ConformalMethodArg,
     /// Noise of the GPs: one level per angle, or input-dependent (stored in the model file;
     /// `predict` reads it from there).
     #[arg(long, value_enum,
@@ -293,6 +325,7 @@ impl ModelArgs {
                 inner_frames: self.calibration_frames,
                 scores_per_driver: self.calibration_scores,
                 driver_folds: self.calibration_folds,
+                method: self.conformal_method.into(),
             })
             .check()
             .map_err(|e| UsageError(e.to_string()).into())
@@ -766,7 +799,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
     for (phase, m) in model.phases() {
         writeln!(
             stdout,
-            "{phase}: {} frames of {} drivers; θ GP σf {:.4} ℓ {:.3} σn {:.4}; φ GP σf {:.4} ℓ {:.3} σn {:.4}",
+            "{phase}: {} frames of {} drivers; θ GP σf {:.4} ℓ {:.3} σn{centre} {:.4}; φ GP σf {:.4} ℓ {:.3} σn{centre} {:.4}",
             m.frames,
             m.drivers.len(),
             m.theta.hyperparameters().sigma_f,
@@ -775,6 +808,11 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
             m.phi.hyperparameters().sigma_f,
             m.phi.hyperparameters().length_scale[0],
             m.phi.hyperparameters().sigma_n,
+            centre = if m.theta.hyperparameters().noise.is_some() {
+                " (at the centre of the data; input-dependent noise)"
+            } else {
+                ""
+            },
         )?;
     }
     writeln!(stdout, "wrote {}", args.out.display())?;

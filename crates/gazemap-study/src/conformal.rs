@@ -79,6 +79,49 @@ pub enum ZoneRule {
     PredictedMarker,
     /// One zone for every frame (no Mondrian split).
     Pooled,
+    /// A bin of the frame's normalized head yaw × pitch ([`YAW_EDGES`] × [`PITCH_EDGES`]):
+    /// known at prediction time without the model's prediction.
+    HeadBins,
+}
+
+/// Edges of the [`ZoneRule::HeadBins`] bins of the normalized head yaw (input column 4): five
+/// bins, the central one around the driver's usual yaw.
+pub const YAW_EDGES: [f64; 4] = [-1.5, -0.5, 0.5, 1.5];
+/// Edges of the [`ZoneRule::HeadBins`] bins of the normalized head pitch (input column 3):
+/// three bins.
+pub const PITCH_EDGES: [f64; 2] = [-0.5, 0.5];
+
+/// The [`ZoneRule::HeadBins`] zone of a normalized input: `yaw bin · 3 + pitch bin`.
+pub fn head_bin(input: &[f64; 6]) -> Zone {
+    let bin = |x: f64, edges: &[f64]| edges.iter().filter(|&&e| x >= e).count() as u32;
+    Zone::HeadBin(
+        bin(input[4], &YAW_EDGES) * (PITCH_EDGES.len() as u32 + 1) + bin(input[3], &PITCH_EDGES),
+    )
+}
+
+/// How the held-out scores become regions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ConformalMethod {
+    /// The test frame is predicted by the model of all training drivers and its score
+    /// compared with the quantile of the held-out scores (the split-style use of jackknife /
+    /// CV residuals): an ellipse per frame, no finite-sample guarantee for a new driver.
+    #[default]
+    Jackknife,
+    /// Driver-level jackknife+: leave one training driver out (whatever
+    /// [`CalibrationOptions::driver_folds`] says); the region is
+    /// `{y : Σ_d F_d(s_{−d}(x, y)) < p (K + 1)}` ([`PlusRegion`]).
+    JackknifePlus,
+    /// Driver-level CV+: as [`ConformalMethod::JackknifePlus`] with the models of
+    /// [`CalibrationOptions::driver_folds`] folds of drivers.
+    CvPlus,
+}
+
+impl ConformalMethod {
+    /// Whether the region is the jackknife+ / CV+ one (the fold models predict every frame).
+    pub fn is_plus(self) -> bool {
+        self != ConformalMethod::Jackknife
+    }
 }
 
 /// Options of the calibration (part of [`crate::GazeModelParams`]).
@@ -98,6 +141,8 @@ pub struct CalibrationOptions {
     pub scores_per_driver: usize,
     /// 0: leave one driver out; K ≥ 2: K folds of drivers (sorted ids dealt round-robin).
     pub driver_folds: usize,
+    /// How the scores become regions (split-style, jackknife+ or CV+).
+    pub method: ConformalMethod,
 }
 
 impl Default for CalibrationOptions {
@@ -111,6 +156,7 @@ impl Default for CalibrationOptions {
             inner_frames: 6000,
             scores_per_driver: 1500,
             driver_folds: 5,
+            method: ConformalMethod::Jackknife,
         }
     }
 }
@@ -140,7 +186,23 @@ impl CalibrationOptions {
         if self.driver_folds == 1 {
             return Err(bad("driver_folds", 1, "0 (leave one out) or at least 2"));
         }
+        if self.method.is_plus() && !self.conformal {
+            return Err(StudyError::InvalidModelOption {
+                key: "calibration.method".to_owned(),
+                value: format!("{:?}", self.method),
+                reason: "jackknife+ and CV+ are conformal: not with conformal = false".to_owned(),
+            });
+        }
         Ok(())
+    }
+
+    /// The number of driver folds for `drivers` training drivers.
+    pub fn folds(&self, drivers: usize) -> usize {
+        if self.driver_folds == 0 || self.method == ConformalMethod::JackknifePlus {
+            drivers
+        } else {
+            self.driver_folds.min(drivers)
+        }
     }
 }
 
@@ -160,6 +222,8 @@ pub enum Zone {
     All,
     /// Nearest marker ([`ZoneRule::PredictedMarker`]).
     Marker(u32),
+    /// A bin of head yaw × pitch ([`ZoneRule::HeadBins`], [`head_bin`]).
+    HeadBin(u32),
 }
 
 impl Zone {
@@ -421,6 +485,9 @@ impl Calibration {
     /// The zone of a prediction for a frame with normalized `input` of a driver and phase
     /// with statistics `stats`.
     pub fn zone_of(&self, stats: &PoseStats, input: &[f64; 6], dist: &GazeDistribution) -> Zone {
+        if self.options.zones == ZoneRule::HeadBins {
+            return head_bin(input);
+        }
         if self.options.zones == ZoneRule::Pooled || self.markers.is_empty() {
             return Zone::All;
         }
@@ -484,6 +551,34 @@ pub fn calibrate(
     markers: &MarkerSet,
     groups: &TableGroups,
 ) -> Result<Calibration, StudyError> {
+    Ok(calibrate_with_folds(params, model, train, normalizer, markers, groups, false)?.0)
+}
+
+/// As [`calibrate`], and with a jackknife+ / CV+ method ([`ConformalMethod::is_plus`]) also
+/// the fold models and the per-driver scores of the jackknife+ regions ([`PlusCalibration`];
+/// `None` for [`ConformalMethod::Jackknife`]). The fold models are not stored in a model
+/// file: the plus regions are evaluated by `evaluate` (and `demo`), not by `predict`.
+pub fn calibrate_plus(
+    params: &ValidGazeModelParams,
+    model: &PhaseModel,
+    train: &[&Sample],
+    normalizer: &Normalizer,
+    markers: &MarkerSet,
+    groups: &TableGroups,
+) -> Result<(Calibration, Option<PlusCalibration>), StudyError> {
+    let keep = params.params().calibration.method.is_plus();
+    calibrate_with_folds(params, model, train, normalizer, markers, groups, keep)
+}
+
+fn calibrate_with_folds(
+    params: &ValidGazeModelParams,
+    model: &PhaseModel,
+    train: &[&Sample],
+    normalizer: &Normalizer,
+    markers: &MarkerSet,
+    groups: &TableGroups,
+    keep_folds: bool,
+) -> Result<(Calibration, Option<PlusCalibration>), StudyError> {
     let options = params.params().calibration;
     options.check()?;
     let mapping = params.params().normalization.markers;
@@ -530,11 +625,7 @@ pub fn calibrate(
         },
     };
     // Driver folds: each driver alone, or K groups dealt round-robin from the sorted ids.
-    let k = if options.driver_folds == 0 {
-        drivers.len()
-    } else {
-        options.driver_folds.min(drivers.len())
-    };
+    let k = options.folds(drivers.len());
     let fold_of = |d: usize| d % k;
     let index: BTreeMap<&str, usize> = drivers
         .iter()
@@ -542,18 +633,22 @@ pub fn calibrate(
         .map(|(i, d)| (d.as_str(), i))
         .collect();
     let seed = params.params().seed;
-    let per_fold: Vec<Vec<Residual>> = (0..k)
+    type FoldOut = (Vec<Residual>, Option<PhaseModel>);
+    let per_fold: Vec<FoldOut> = (0..k)
         .into_par_iter()
-        .map(|fold| -> Result<Vec<Residual>, StudyError> {
+        .map(|fold| -> Result<FoldOut, StudyError> {
             let (inner, held): (Vec<&Sample>, Vec<&Sample>) = train
                 .iter()
                 .partition(|s| fold_of(index[s.driver.as_str()]) != fold);
             let (theta, phi) = params.refit_fixed(model, &inner, options.inner_frames)?;
+            let mut inner_drivers: Vec<String> = inner.iter().map(|s| s.driver.clone()).collect();
+            inner_drivers.sort();
+            inner_drivers.dedup();
             let inner_model = PhaseModel {
                 theta,
                 phi,
                 search: model.search.clone(),
-                drivers: Vec::new(),
+                drivers: inner_drivers,
                 frames: inner.len(),
                 calibration: None,
             };
@@ -591,10 +686,15 @@ pub fn calibrate(
                     });
                 }
             }
-            Ok(out)
+            Ok((out, keep_folds.then_some(inner_model)))
         })
         .collect::<Result<_, _>>()?;
-    let residuals: Vec<Residual> = per_fold.into_iter().flatten().collect();
+    let mut fold_models = Vec::new();
+    let mut residuals: Vec<Residual> = Vec::new();
+    for (r, m) in per_fold {
+        residuals.extend(r);
+        fold_models.extend(m);
+    }
     let all: Vec<&Residual> = residuals.iter().collect();
     calibration.pooled = zone_calibration(Zone::All, &all, options.correlation);
     let zones: Vec<Zone> = match options.zones {
@@ -606,6 +706,9 @@ pub fn calibrate(
             Zone::Ungrouped,
         ],
         ZoneRule::PredictedMarker => markers.iter().map(|m| Zone::Marker(m.id)).collect(),
+        ZoneRule::HeadBins => (0..((YAW_EDGES.len() + 1) * (PITCH_EDGES.len() + 1)) as u32)
+            .map(Zone::HeadBin)
+            .collect(),
     };
     {
         for zone in zones {
@@ -622,7 +725,229 @@ pub fn calibrate(
             }
         }
     }
-    Ok(calibration)
+    if !keep_folds {
+        return Ok((calibration, None));
+    }
+    // The scores of each calibrated zone (and of the pooled calibration) under its shape,
+    // per driver and sorted: the plus regions compare a candidate's score with them.
+    let scores_of = |zc: &ZoneCalibration, of_zone: &mut dyn Iterator<Item = &Residual>| {
+        let mut by_driver: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
+        for r in of_zone {
+            by_driver
+                .entry(r.driver)
+                .or_default()
+                .push(mahalanobis2_standardized(&zc.shape, r.d));
+        }
+        by_driver
+            .into_iter()
+            .map(|(d, mut v)| {
+                v.sort_by(f64::total_cmp);
+                (d, v)
+            })
+            .collect::<Vec<_>>()
+    };
+    let zone_scores = calibration
+        .zones
+        .iter()
+        .map(|zc| {
+            let mut it = residuals.iter().filter(|r| r.zone == zc.zone);
+            (zc.zone, scores_of(zc, &mut it))
+        })
+        .collect();
+    let pooled_scores = scores_of(&calibration.pooled, &mut residuals.iter());
+    let plus = PlusCalibration {
+        driver_fold: (0..drivers.len()).map(fold_of).collect(),
+        folds: fold_models,
+        zone_scores,
+        pooled_scores,
+    };
+    Ok((calibration, Some(plus)))
+}
+
+/// Solid angle of the whole sphere, steradians.
+const SPHERE_SR: f64 = 4.0 * std::f64::consts::PI;
+
+/// Cells per side of the grid on which [`PlusRegion::solid_angle_with`] measures a region.
+pub const PLUS_GRID: usize = 64;
+
+/// The fold models and held-out scores of a jackknife+ / CV+ calibration (from
+/// [`calibrate_plus`]; held by the evaluation, not stored in a model file).
+///
+/// For a frame x with zone z (the calibration's zone, from the prediction of the model of all
+/// training drivers) and a candidate direction y, training driver d contributes
+/// `F_d(y) = #{i : R_{d,i} < s_{k(d)}(x, y)} / n_d`: the share of d's held-out scores in z
+/// (under z's shape C) below the score of y under the model of the fold k(d) that left d out.
+/// The region of level p is `{y : Σ_d F_d(y) < p (K_z + 1)}`, K_z the drivers with scores in
+/// z (Barber et al. 2021, jackknife+ and CV+, with the driver as the unit and each driver's
+/// frames averaged). It is not an ellipse in general; with `p (K_z + 1) > K_z` (for 15
+/// drivers: p > 15/16) it is the whole sphere.
+#[derive(Debug, Clone)]
+pub struct PlusCalibration {
+    /// The fold models (θ and φ GPs refitted without the fold's drivers; `drivers` = the
+    /// drivers each was fitted on).
+    pub folds: Vec<PhaseModel>,
+    /// The fold of each calibration driver (index into [`Calibration::drivers`]).
+    pub driver_fold: Vec<usize>,
+    /// Per calibrated zone: each driver's sorted scores in it.
+    zone_scores: BTreeMap<Zone, Vec<(usize, Vec<f64>)>>,
+    /// The same over all zones (the pooled calibration's shape).
+    pooled_scores: Vec<(usize, Vec<f64>)>,
+}
+
+impl PlusCalibration {
+    /// Predicts `inputs` with every fold model: `[fold][frame]`.
+    pub fn predict_folds(
+        &self,
+        inputs: &[[f64; 6]],
+    ) -> Result<Vec<Vec<GazeDistribution>>, StudyError> {
+        self.folds.iter().map(|m| m.predict(inputs)).collect()
+    }
+
+    /// The plus region of a frame: its calibrated prediction `gaze` (for the zone and shape)
+    /// and the predictions of the fold models at the frame, `fold_dists[k]`.
+    pub fn region<'a>(
+        &'a self,
+        gaze: &CalibratedGaze<'a>,
+        fold_dists: &[GazeDistribution],
+    ) -> PlusRegion<'a> {
+        let scores = if gaze.calibration.zone == Zone::All {
+            &self.pooled_scores
+        } else {
+            self.zone_scores
+                .get(&gaze.calibration.zone)
+                .unwrap_or(&self.pooled_scores)
+        };
+        PlusRegion {
+            shape: gaze.calibration.shape,
+            members: scores
+                .iter()
+                .map(|(d, v)| (fold_dists[self.driver_fold[*d]], v.as_slice()))
+                .collect(),
+        }
+    }
+}
+
+/// A jackknife+ / CV+ region of one frame (see [`PlusCalibration`]): per calibration driver,
+/// the prediction of the fold model that left it out and its sorted scores.
+#[derive(Debug, Clone)]
+pub struct PlusRegion<'a> {
+    shape: [f64; 3],
+    members: Vec<(GazeDistribution, &'a [f64])>,
+}
+
+impl<'a> PlusRegion<'a> {
+    /// A region from the zone's shape `C` and, per driver, the prediction of the model that
+    /// left it out with its sorted scores.
+    pub fn new(shape: [f64; 3], members: Vec<(GazeDistribution, &'a [f64])>) -> Self {
+        Self { shape, members }
+    }
+
+    /// The number of calibration drivers K.
+    pub fn drivers(&self) -> usize {
+        self.members.len()
+    }
+
+    fn score(&self, dist: &GazeDistribution, theta: f64, phi: f64) -> f64 {
+        let d = [
+            normalized_distance(theta, dist.theta, dist.sd_theta),
+            normalized_distance(phi, dist.phi, dist.sd_phi),
+        ];
+        mahalanobis2_standardized(&self.shape, d)
+    }
+
+    /// `Σ_d F_d(y)`: the drivers (each its share of frames) whose held-out scores lie below the
+    /// score of (θ, φ) under the model that left them out.
+    pub fn count(&self, theta: f64, phi: f64) -> f64 {
+        self.members
+            .iter()
+            .map(|(dist, scores)| {
+                let s = self.score(dist, theta, phi);
+                scores.partition_point(|&r| r < s) as f64 / scores.len().max(1) as f64
+            })
+            .sum()
+    }
+
+    /// The count's bound at level p: `p (K + 1)`.
+    pub fn bound(&self, level: f64) -> f64 {
+        level * (self.members.len() as f64 + 1.0)
+    }
+
+    /// Whether (θ, φ) lies in the region of level `level` (`count < p (K + 1)`).
+    pub fn contains(&self, level: f64, theta: f64, phi: f64) -> bool {
+        self.count(theta, phi) < self.bound(level)
+    }
+
+    /// Whether the region of `level` is the whole sphere (`p (K + 1) > K`: too few drivers).
+    pub fn is_sphere(&self, level: f64) -> bool {
+        self.bound(level) > self.members.len() as f64
+    }
+
+    /// Solid angle of the region of `level` with an area factor (as
+    /// [`ConfidenceRegion::solid_angle_with`]), steradians, measured on a
+    /// [`PLUS_GRID`]² grid over the bounding box of the fold models' ellipses at the score
+    /// `Q*` where the drivers' pooled count reaches the bound (outside them every driver's
+    /// count is at least that, so the region lies inside). The whole sphere (4π) when
+    /// [`PlusRegion::is_sphere`].
+    pub fn solid_angle_with(&self, level: f64, factor: impl Fn(f64, f64) -> f64) -> f64 {
+        use std::f64::consts::{FRAC_PI_2, PI};
+        if self.is_sphere(level) || self.members.is_empty() {
+            return SPHERE_SR;
+        }
+        let bound = self.bound(level);
+        let mut all: Vec<(f64, f64)> = self
+            .members
+            .iter()
+            .flat_map(|(_, v)| v.iter().map(move |&x| (x, 1.0 / v.len() as f64)))
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut acc = 0.0;
+        let mut q = all.last().map_or(0.0, |p| p.0);
+        for &(x, w) in &all {
+            acc += w;
+            if acc >= bound * (1.0 - 1e-12) {
+                q = x;
+                break;
+            }
+        }
+        let q = q * (1.0 + 1e-9) + 1e-12;
+        let (mut t_lo, mut t_hi, mut p_lo, mut p_hi) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        let c = &self.shape;
+        for (d, _) in &self.members {
+            let ht = (q * c[0]).sqrt() * d.sd_theta;
+            let hp = (q * c[2]).sqrt() * d.sd_phi;
+            t_lo = t_lo.min(d.theta - ht);
+            t_hi = t_hi.max(d.theta + ht);
+            p_lo = p_lo.min(d.phi - hp);
+            p_hi = p_hi.max(d.phi + hp);
+        }
+        let (p_lo, p_hi) = (p_lo.max(-FRAC_PI_2), p_hi.min(FRAC_PI_2));
+        if t_hi - t_lo > 2.0 * PI {
+            let mid = 0.5 * (t_lo + t_hi);
+            (t_lo, t_hi) = (mid - PI, mid + PI);
+        }
+        if !(p_hi > p_lo && t_hi > t_lo) {
+            return 0.0;
+        }
+        let n = PLUS_GRID;
+        let (dt, dp) = ((t_hi - t_lo) / n as f64, (p_hi - p_lo) / n as f64);
+        let mut total = 0.0;
+        for j in 0..n {
+            let phi = p_lo + (j as f64 + 0.5) * dp;
+            let cos = phi.cos();
+            for i in 0..n {
+                let theta = t_lo + (i as f64 + 0.5) * dt;
+                if self.count(theta, phi) < bound {
+                    total += factor(theta, phi) * cos;
+                }
+            }
+        }
+        total * dt * dp
+    }
 }
 
 #[cfg(test)]
@@ -790,5 +1115,175 @@ mod tests {
             "pooled over-covers the narrow zone"
         );
         assert!(frac(&pooled, Zone::OutsideWindshield) < 0.85, "{qp}");
+    }
+
+    /// Equal fold models at `dist`, drivers with `per_driver[d]` scores each.
+    fn equal_models_region<'a>(dist: GazeDistribution, scores: &'a [Vec<f64>]) -> PlusRegion<'a> {
+        PlusRegion::new(
+            [1.0, 0.0, 1.0],
+            scores.iter().map(|v| (dist, v.as_slice())).collect(),
+        )
+    }
+
+    #[test]
+    fn plus_regions_agree_with_the_split_method_when_the_fold_models_are_equal() {
+        let dist = GazeDistribution {
+            theta: 0.1,
+            phi: -0.2,
+            sd_theta: 0.05,
+            sd_phi: 0.08,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for frames_per_driver in [1usize, 7] {
+            // 12 drivers; with 7 "frames" each, unequal numbers (driver d has 1 + (d % 7)).
+            let scores: Vec<Vec<f64>> = (0..12)
+                .map(|d| {
+                    let n = if frames_per_driver == 1 { 1 } else { 1 + d % 7 };
+                    let mut v: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..8.0)).collect();
+                    v.sort_by(f64::total_cmp);
+                    v
+                })
+                .collect();
+            let region = equal_models_region(dist, &scores);
+            let k = scores.len();
+            // The driver-weighted split rule: each driver weighs 1/K, spread over its frames;
+            // the level ⌈p (K + 1)⌉ / K with one frame per driver (split conformal with the
+            // drivers as the N = K units), p (K + 1) / K in general.
+            let mut weighted: Vec<(f64, f64)> = scores
+                .iter()
+                .flat_map(|v| v.iter().map(|&x| (x, 1.0 / (k * v.len()) as f64)))
+                .collect();
+            weighted.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for p in [0.5, 0.75, 0.9] {
+                let level = if frames_per_driver == 1 {
+                    conformal_level(p, k)
+                } else {
+                    p * (k as f64 + 1.0) / k as f64
+                };
+                let q = weighted_quantile(&weighted, level);
+                for _ in 0..400 {
+                    let (u, v): (f64, f64) =
+                        (rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0));
+                    let (theta, phi) = (dist.theta + u * dist.sd_theta, dist.phi + v * dist.sd_phi);
+                    let score = u * u + v * v;
+                    assert_eq!(
+                        region.contains(p, theta, phi),
+                        score <= q,
+                        "p {p}, {frames_per_driver} frames: score {score}, split threshold {q}"
+                    );
+                }
+                // The same region's solid angle on the grid against the ellipse's quadrature.
+                let ellipse = ConfidenceRegion::from_covariance(
+                    p,
+                    dist.theta,
+                    dist.phi,
+                    [dist.sd_theta.powi(2), 0.0, dist.sd_phi.powi(2)],
+                    q,
+                );
+                let (grid, exact) = (
+                    region.solid_angle_with(p, |_, _| 1.0),
+                    ellipse.solid_angle(),
+                );
+                assert!(
+                    (grid / exact - 1.0).abs() < 0.01,
+                    "p {p}: grid {grid} sr, quadrature {exact} sr"
+                );
+            }
+            // Too few drivers for 95%: p (K + 1) = 12.35 > K = 12, the whole sphere.
+            assert!(region.is_sphere(0.95) && region.contains(0.95, 3.0, 1.5));
+            assert_eq!(
+                region.solid_angle_with(0.95, |_, _| 1.0),
+                4.0 * std::f64::consts::PI
+            );
+        }
+    }
+
+    #[test]
+    fn jackknife_plus_covers_a_new_driver_on_exchangeable_data() {
+        // Exchangeable drivers: a driver offset b ~ N(0, 0.1²) per angle, frames b + ε with
+        // heavy-tailed, correlated ε (`residual`, scale 0.05), 19 drivers of 2–9 frames.
+        // The fold models are the leave-one-driver-out means (a "model" that never saw the
+        // held-out driver) with a fixed, misspecified σ = 0.1; the scores of driver d are its
+        // frames' under the model without d; a new driver's frame is covered when
+        // Σ_d F_d(s_{−d}(y)) < p (K + 1). Jackknife+ guarantees ≥ 1 − 2(1 − p) (Barber et
+        // al. 2021, Theorem 1, the driver as the unit); in practice it is close to p. Over
+        // 3000 seeds, within 3 Monte-Carlo standard errors.
+        let seeds = 3000;
+        let k = 19;
+        for p in [0.5, 0.75, 0.9] {
+            let mut covered = 0usize;
+            for seed in 0..seeds {
+                let mut rng = ChaCha8Rng::seed_from_u64(1000 + seed);
+                let driver_frames = |rng: &mut ChaCha8Rng, n: usize| -> Vec<[f64; 2]> {
+                    let (z0, z1): (f64, f64) = (
+                        StandardNormal.sample(&mut *rng),
+                        StandardNormal.sample(&mut *rng),
+                    );
+                    let b = [0.1 * z0, 0.1 * z1];
+                    (0..n)
+                        .map(|_| {
+                            let e = residual(rng, 0, 0.05).d;
+                            [b[0] + e[0], b[1] + e[1]]
+                        })
+                        .collect()
+                };
+                let drivers: Vec<Vec<[f64; 2]>> = (0..k)
+                    .map(|_| {
+                        let n = rng.random_range(2..10);
+                        driver_frames(&mut rng, n)
+                    })
+                    .collect();
+                let sums: Vec<([f64; 2], usize)> = drivers
+                    .iter()
+                    .map(|f| {
+                        let s = f.iter().fold([0.0, 0.0], |a, y| [a[0] + y[0], a[1] + y[1]]);
+                        (s, f.len())
+                    })
+                    .collect();
+                let total = sums.iter().fold(([0.0, 0.0], 0), |a, (s, n)| {
+                    ([a.0[0] + s[0], a.0[1] + s[1]], a.1 + n)
+                });
+                let model_without = |d: usize| {
+                    let n = (total.1 - sums[d].1) as f64;
+                    GazeDistribution {
+                        theta: (total.0[0] - sums[d].0[0]) / n,
+                        phi: (total.0[1] - sums[d].0[1]) / n,
+                        sd_theta: 0.1,
+                        sd_phi: 0.1,
+                    }
+                };
+                let models: Vec<GazeDistribution> = (0..k).map(model_without).collect();
+                let scores: Vec<Vec<f64>> = drivers
+                    .iter()
+                    .zip(&models)
+                    .map(|(f, m)| {
+                        let mut v: Vec<f64> =
+                            f.iter().map(|y| m.mahalanobis2(y[0], y[1])).collect();
+                        v.sort_by(f64::total_cmp);
+                        v
+                    })
+                    .collect();
+                let region = PlusRegion::new(
+                    [1.0, 0.0, 1.0],
+                    models
+                        .iter()
+                        .copied()
+                        .zip(scores.iter().map(|v| v.as_slice()))
+                        .collect(),
+                );
+                let new = driver_frames(&mut rng, 1)[0];
+                covered += usize::from(region.contains(p, new[0], new[1]));
+            }
+            let coverage = covered as f64 / seeds as f64;
+            let se = (p * (1.0 - p) / seeds as f64).sqrt();
+            assert!(
+                coverage >= 1.0 - 2.0 * (1.0 - p) - 3.0 * se,
+                "p = {p}: coverage {coverage} below the jackknife+ bound"
+            );
+            assert!(
+                (coverage - p).abs() < 0.03 + 3.0 * se,
+                "p = {p}: coverage {coverage}, not close to p"
+            );
+        }
     }
 }

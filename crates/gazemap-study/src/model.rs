@@ -24,7 +24,7 @@
 //! | `sparse` | `Vfe` | `Vfe`, `Fitc` | `Full`: approximation |
 //! | `inducing` | 128 | ≥ 8 | `Full`: inducing points |
 //! | `search_frames` | 6000 | ≥ 100 | `Full`: frames of the hyperparameter search (all if fewer) |
-//! | `noise` | `Homoscedastic` | `Homoscedastic`, `Heteroscedastic` | one noise level per angle, or ln σn²(x) quadratic in the normalized 6-D input, fitted with the kernel ([`NoiseModel`], `gazemap_gp::noise`) |
+//! | `noise` | `Homoscedastic` | `Homoscedastic`, `Heteroscedastic`, `HeteroscedasticLinear` | one noise level per angle, or ln σn²(x) quadratic (or linear) in the normalized 6-D input, fitted with the kernel ([`NoiseModel`], `gazemap_gp::noise`) |
 
 use std::collections::BTreeMap;
 
@@ -91,6 +91,11 @@ pub enum NoiseModel {
     /// fitted with the kernel hyperparameters by the same likelihood (the spread of the eyes
     /// around the head grows with how far the driver turns).
     Heteroscedastic,
+    /// Input-dependent noise with the linear basis only ([`NoiseBasis::Linear`]: ln σn²(x)
+    /// linear in the standardized input, 6 weights): a spread that grows toward one side of
+    /// each pose parameter, not with the distance from the centre (measured in
+    /// `docs/model.md`).
+    HeteroscedasticLinear,
 }
 
 impl NoiseModel {
@@ -99,6 +104,7 @@ impl NoiseModel {
         match self {
             NoiseModel::Homoscedastic => NoiseBasis::Constant,
             NoiseModel::Heteroscedastic => NoiseBasis::Quadratic,
+            NoiseModel::HeteroscedasticLinear => NoiseBasis::Linear,
         }
     }
 }
@@ -429,6 +435,16 @@ impl ValidGazeModelParams {
         markers: &MarkerSet,
         observer: &mut dyn FnMut(Phase, Angle, &gazemap_gp::FitEvent),
     ) -> Result<GazeModel, StudyError> {
+        if self.0.preset == Preset::Calibrated && self.0.calibration.method.is_plus() {
+            return Err(StudyError::InvalidModelOption {
+                key: "calibration.method".to_owned(),
+                value: format!("{:?}", self.0.calibration.method),
+                reason: "jackknife+ and CV+ regions need every fold model at prediction time, \
+                         which a model file does not store: evaluate (or demo) measures them; \
+                         train a model with the jackknife method"
+                    .to_owned(),
+            });
+        }
         let method = self.0.pose_normalization;
         let pose_scale = if method.uses_pooled_scale() {
             let scales = pooled_scales(records.clone(), self.0.normalization)?;

@@ -238,6 +238,8 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
                 "test": split(&f.test),
                 "solid_angle_95_sr": json_number(f.solid_angle_95_sr),
                 "solid_angle_95_sphere_share": json_number(f.solid_angle_95_share),
+                "solid_angle_sphere_share": levels_value(&f.solid_angle_share),
+                "plus_fold_drivers": f.plus_fold_drivers,
             })
         })
         .collect();
@@ -285,6 +287,7 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
             "nlpd": { "train": json_number(p.nlpd[0]), "test": json_number(p.nlpd[1]) },
             "angular_error_deg": { "train": json_number(p.angular_error_deg[0]), "test": json_number(p.angular_error_deg[1]) },
             "solid_angle_95_sphere_share": json_number(p.solid_angle_95_share),
+            "solid_angle_sphere_share": levels_value(&p.solid_angle_share),
         },
         "markers": markers,
         "folds": folds,

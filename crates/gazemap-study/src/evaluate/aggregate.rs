@@ -65,6 +65,8 @@ pub(super) fn aggregate(
     let nlpd = split_mean(|s| s.nlpd);
     let angular_error_deg = split_mean(|s| s.angular_error_deg);
     let solid_angle_95_share = mean_of(folds.iter().map(|f| Some(f.solid_angle_95_share)));
+    let solid_angle_share =
+        [0, 1, 2].map(|l| mean_of(folds.iter().map(|f| Some(f.solid_angle_share[l]))));
     let mut reliability = [[f64::NAN; 19]; 4];
     for (g, row) in reliability.iter_mut().enumerate() {
         for (l, v) in row.iter_mut().enumerate() {
@@ -108,6 +110,7 @@ pub(super) fn aggregate(
         nlpd,
         angular_error_deg,
         solid_angle_95_share,
+        solid_angle_share,
         reliability,
         markers,
         figure,

@@ -23,11 +23,21 @@ fn gp_summary(m: &gazemap_gp::GpModel, search: &gazemap_gp::FitReport) -> GpSumm
         sigma_f: h.sigma_f,
         length_scale: h.length_scale[0],
         sigma_n: h.sigma_n,
+        noise: h.noise.as_ref().map_or("constant", |f| f.basis.as_str()),
+        sigma_n_is: if h.noise.is_some() {
+            "the noise sd at the centre of the training inputs (input-dependent noise)"
+        } else {
+            "the noise sd (one level for every input)"
+        },
         beta: m.beta().to_vec(),
         converged: search.converged,
         iterations: search.iterations,
     }
 }
+
+/// At most this many test frames per fold have the solid angle of their jackknife+ / CV+
+/// regions measured (on a grid; an even thinning): the mean region of a fold.
+pub const PLUS_SOLID_ANGLE_FRAMES: usize = 300;
 
 /// Fits and measures one fold.
 pub(super) fn run_fold(
@@ -44,16 +54,19 @@ pub(super) fn run_fold(
     let mut model: PhaseModel = options
         .model
         .fit_phase(&train, &mut |_: Angle, _: &gazemap_gp::FitEvent| {})?;
+    let mut plus = None;
     if options.model.params().preset == Preset::Calibrated {
         // The calibration sees the training drivers only (`train`), never `test_driver`.
-        model.calibration = Some(crate::conformal::calibrate(
+        let (c, p) = crate::conformal::calibrate_plus(
             &options.model,
             &model,
             &train,
             normalizer,
             markers,
             groups,
-        )?);
+        )?;
+        model.calibration = Some(c);
+        plus = p;
     }
     let mut reliability = [[0usize; 19]; 4];
     let measured: Vec<&Sample> = options
@@ -70,16 +83,29 @@ pub(super) fn run_fold(
         train: Vec::new(),
         test: Vec::new(),
     });
-    let mut solid = (0.0, 0usize);
+    // Mean solid angle of the test frames' regions at the table's levels.
+    let mut solid = ([0.0; 3], 0usize);
     let mut splits = [SplitResult::default(), SplitResult::default()];
     for (split, set) in [(Split::Train, &measured), (Split::Test, &test)] {
         let inputs: Vec<[f64; 6]> = set.iter().map(|s| s.input).collect();
         let predictions = model.predict(&inputs)?;
+        // Jackknife+ / CV+: every fold model predicts every frame (K predictions per frame).
+        let fold_predictions = match &plus {
+            Some(p) => p.predict_folds(&inputs)?,
+            None => Vec::new(),
+        };
+        // The plus regions' solid angle is measured on a grid, on an even thinning of the
+        // test frames (at most PLUS_SOLID_ANGLE_FRAMES per fold).
+        let solid_stride = if plus.is_some() {
+            set.len().div_ceil(PLUS_SOLID_ANGLE_FRAMES).max(1)
+        } else {
+            1
+        };
         let result = &mut splits[split as usize];
         let (mut nlpd, mut err) = (0.0, 0.0);
         // Frames of a driver share the target frame: look it up once per driver.
         let mut frames: BTreeMap<&str, TargetFrame> = BTreeMap::new();
-        for (s, d) in set.iter().zip(&predictions) {
+        for (index, (s, d)) in set.iter().zip(&predictions).enumerate() {
             let frame = match frames.get(s.driver.as_str()) {
                 Some(f) => *f,
                 None => {
@@ -91,8 +117,35 @@ pub(super) fn run_fold(
             let (t, p) = (s.target.theta, s.target.phi);
             // The score of the truth, its thresholds at the table's and the diagram's levels,
             // the 95% region and the density: calibrated, or the model's own χ² ellipses.
-            let (inside, reliable, r95, nll) = match &model.calibration {
-                Some(c) => {
+            let measure_area = split == Split::Test && index % solid_stride == 0;
+            let area = |r: &ConfidenceRegion| {
+                if frame.preserves_area() {
+                    r.solid_angle()
+                } else {
+                    r.solid_angle_with(|th, ph| frame.area_factor(th, ph))
+                }
+            };
+            let mut areas = [0.0; 3];
+            let (inside, reliable, nll) = match (&model.calibration, &plus) {
+                (Some(c), Some(plus)) => {
+                    let g = c.apply(normalizer.stats(&s.driver, phase)?, &s.input, *d);
+                    let folds: Vec<_> = fold_predictions.iter().map(|f| f[index]).collect();
+                    let region = plus.region(&g, &folds);
+                    let count = region.count(t, p);
+                    let inside = TABLE_LEVELS.map(|l| count < region.bound(l));
+                    let reliable = RELIABILITY_LEVELS.map(|l| count < region.bound(l));
+                    if measure_area {
+                        for (a, &l) in areas.iter_mut().zip(&TABLE_LEVELS) {
+                            *a = if frame.preserves_area() {
+                                region.solid_angle_with(l, |_, _| 1.0)
+                            } else {
+                                region.solid_angle_with(l, |th, ph| frame.area_factor(th, ph))
+                            };
+                        }
+                    }
+                    (inside, reliable, g.neg_log_density(t, p))
+                }
+                (Some(c), None) => {
                     let g = c.apply(normalizer.stats(&s.driver, phase)?, &s.input, *d);
                     let score = g.score(t, p);
                     let mut inside = [false; 3];
@@ -103,9 +156,14 @@ pub(super) fn run_fold(
                     for (i, &l) in RELIABILITY_LEVELS.iter().enumerate() {
                         reliable[i] = score <= g.threshold(l)?;
                     }
-                    (inside, reliable, g.region(0.95)?, g.neg_log_density(t, p))
+                    if measure_area {
+                        for (a, &l) in areas.iter_mut().zip(&TABLE_LEVELS) {
+                            *a = area(&g.region(l)?);
+                        }
+                    }
+                    (inside, reliable, g.neg_log_density(t, p))
                 }
-                None => {
+                (None, _) => {
                     let regions: Vec<ConfidenceRegion> = TABLE_LEVELS
                         .iter()
                         .map(|&l| d.region(options.region, l))
@@ -115,10 +173,14 @@ pub(super) fn run_fold(
                     for (i, &l) in RELIABILITY_LEVELS.iter().enumerate() {
                         reliable[i] = m2 <= crate::region::chi2_2dof_radius(l)?.powi(2);
                     }
+                    if measure_area {
+                        for (a, r) in areas.iter_mut().zip(&regions) {
+                            *a = area(r);
+                        }
+                    }
                     (
                         [0, 1, 2].map(|k| regions[k].contains(t, p)),
                         reliable,
-                        regions[2],
                         d.neg_log_density(t, p),
                     )
                 }
@@ -146,12 +208,12 @@ pub(super) fn run_fold(
                 Split::Test => {
                     m.test.add(inside);
                     m.test_error_sum_deg += e;
-                    solid.0 += if frame.preserves_area() {
-                        r95.solid_angle()
-                    } else {
-                        r95.solid_angle_with(|th, ph| frame.area_factor(th, ph))
-                    };
-                    solid.1 += 1;
+                    if measure_area {
+                        for (sum, a) in solid.0.iter_mut().zip(areas) {
+                            *sum += a;
+                        }
+                        solid.1 += 1;
+                    }
                 }
             }
             if let Some(f) = figure.as_mut() {
@@ -169,7 +231,8 @@ pub(super) fn run_fold(
         result.nlpd = nlpd / n;
         result.angular_error_deg = err / n;
     }
-    let solid_angle_95_sr = solid.0 / solid.1.max(1) as f64;
+    let solid_angle_sr = solid.0.map(|a| a / solid.1.max(1) as f64);
+    let solid_angle_95_sr = solid_angle_sr[2];
     let [train_split, test_split] = splits;
     let mut train_sample_se = [[0.0; 3]; 4];
     for (g, (se, counts)) in Group::ALL
@@ -206,6 +269,11 @@ pub(super) fn run_fold(
             test: test_split,
             solid_angle_95_sr,
             solid_angle_95_share: ConfidenceRegion::sphere_share(solid_angle_95_sr),
+            solid_angle_share: solid_angle_sr.map(ConfidenceRegion::sphere_share),
+            plus_fold_drivers: plus
+                .as_ref()
+                .map(|p| p.folds.iter().map(|m| m.drivers.clone()).collect())
+                .unwrap_or_default(),
             per_marker,
         },
         figure,

@@ -40,6 +40,7 @@ use crate::region::RegionKind;
 
 mod aggregate;
 mod fold;
+pub use fold::PLUS_SOLID_ANGLE_FRAMES;
 mod groups;
 mod results;
 mod sample;

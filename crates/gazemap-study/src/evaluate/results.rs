@@ -73,8 +73,14 @@ pub struct GpSummary {
     pub sigma_f: f64,
     /// ℓ (normalized input units).
     pub length_scale: f64,
-    /// σn, radians.
+    /// σn, radians: the noise standard deviation of a homoscedastic GP; with input-dependent
+    /// noise (`noise` ≠ `constant`) the noise at the centre of the training inputs (where the
+    /// noise basis is 0), not a noise level of every input.
     pub sigma_n: f64,
+    /// The noise basis: `constant` (one level σn), `linear` or `quadratic` (input-dependent).
+    pub noise: &'static str,
+    /// What `sigma_n` is, in words (`report.json` readers need not know the basis).
+    pub sigma_n_is: &'static str,
     /// Linear basis coefficients β̂ (intercept first).
     pub beta: Vec<f64>,
     /// Whether the hyperparameter search converged.
@@ -123,6 +129,12 @@ pub struct FoldResult {
     pub solid_angle_95_sr: f64,
     /// The same as a share of the sphere.
     pub solid_angle_95_share: f64,
+    /// Mean solid angle of the test frames' regions at 50, 75 and 95%, shares of the sphere
+    /// (jackknife+ / CV+: on at most [`super::PLUS_SOLID_ANGLE_FRAMES`] frames).
+    pub solid_angle_share: [f64; 3],
+    /// Jackknife+ / CV+ only: the training drivers of each fold model (never the test
+    /// driver).
+    pub plus_fold_drivers: Vec<Vec<String>>,
     /// Marker id → (train, test) counts and the test angular-error sum (degrees).
     #[serde(skip)]
     pub per_marker: BTreeMap<u32, MarkerCounts>,
@@ -191,6 +203,8 @@ pub struct PhaseEvaluation {
     pub nlpd: [f64; 2],
     /// Mean over folds of the angular error, degrees, (train, test).
     pub angular_error_deg: [f64; 2],
+    /// Mean over folds of the mean solid angle (test) at 50, 75 and 95%, shares of the sphere.
+    pub solid_angle_share: [f64; 3],
     /// Mean over folds of the mean 95% solid angle (test), share of the sphere.
     pub solid_angle_95_share: f64,
     /// Reliability diagram: mean over folds of the test coverage of the ellipse at each

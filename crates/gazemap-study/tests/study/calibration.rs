@@ -90,6 +90,58 @@ fn the_test_driver_never_reaches_the_calibration() {
 }
 
 #[test]
+fn cv_plus_fold_models_never_see_the_test_driver() {
+    // Driver-level CV+ (4 drivers: each fold trains on 3, so 3 fold models = leave one out):
+    // every fold model is fitted on training drivers only, one model per calibration driver
+    // left out, and with K = 3 drivers the 95% region is the whole sphere (p (K + 1) > K).
+    let (records, markers) = small_study();
+    let mut options = calibrated_options();
+    options.model = GazeModelParams {
+        calibration: gazemap_study::conformal::CalibrationOptions {
+            method: gazemap_study::conformal::ConformalMethod::CvPlus,
+            ..options.model.params().calibration
+        },
+        ..*options.model.params()
+    }
+    .check()
+    .unwrap();
+    let e = evaluate(records, markers, &options, &|_| {}).unwrap();
+    let p = &e.phases[0];
+    for f in &p.folds {
+        assert_eq!(f.plus_fold_drivers.len(), f.train_drivers.len());
+        for (k, drivers) in f.plus_fold_drivers.iter().enumerate() {
+            assert!(
+                !drivers.contains(&f.test_driver),
+                "fold model {k}: {drivers:?}"
+            );
+            assert_eq!(drivers.len(), f.train_drivers.len() - 1);
+            assert!(drivers.iter().all(|d| f.train_drivers.contains(d)));
+        }
+        assert!(f.solid_angle_share[0] > 0.0 && f.solid_angle_share[0] < f.solid_angle_share[1]);
+        assert!(
+            (f.solid_angle_share[2] - 1.0).abs() < 1e-12,
+            "95% with 3 drivers: the sphere, not {}",
+            f.solid_angle_share[2]
+        );
+        assert_eq!(f.test.groups[0].coverage().unwrap()[2], 1.0);
+    }
+    // The split-style default on the same data: same held-out scores and calibration.
+    let split = calibrated_evaluation();
+    for (a, b) in p.folds.iter().zip(&split.phases[0].folds) {
+        assert_eq!(
+            a.calibration.as_ref().map(|c| &c.zones),
+            b.calibration.as_ref().map(|c| &c.zones)
+        );
+    }
+    // …and a model file cannot carry the fold models: train refuses.
+    let parked = parked_frames(records);
+    assert!(matches!(
+        options.model.fit(parked.iter(), markers, &mut |_, _, _| {}),
+        Err(StudyError::InvalidModelOption { .. })
+    ));
+}
+
+#[test]
 fn calibrated_coverage_and_regions_are_reported() {
     let e = calibrated_evaluation();
     let p = &e.phases[0];
