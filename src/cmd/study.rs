@@ -63,6 +63,9 @@ pub enum ConformalMethodArg {
     JackknifePlus,
     /// Driver-level CV+ with --calibration-folds folds (evaluate and demo only).
     CvPlus,
+    /// CV+ regions with the frames as the units of the finite-sample correction (no
+    /// driver-level guarantee; evaluate and demo only).
+    CvPlusFrames,
 }
 
 impl From<ConformalMethodArg> for ConformalMethod {
@@ -71,6 +74,7 @@ impl From<ConformalMethodArg> for ConformalMethod {
             ConformalMethodArg::Jackknife => ConformalMethod::Jackknife,
             ConformalMethodArg::JackknifePlus => ConformalMethod::JackknifePlus,
             ConformalMethodArg::CvPlus => ConformalMethod::CvPlus,
+            ConformalMethodArg::CvPlusFrames => ConformalMethod::CvPlusFrames,
         }
     }
 }

@@ -115,6 +115,12 @@ pub enum ConformalMethod {
     /// Driver-level CV+: as [`ConformalMethod::JackknifePlus`] with the models of
     /// [`CalibrationOptions::driver_folds`] folds of drivers.
     CvPlus,
+    /// CV+ regions with the frames as the units of the finite-sample correction:
+    /// `Σ_d F_d(y) < p K (N + 1) / N`, N the drivers' scores in the zone. Not a driver-level
+    /// guarantee (the frames of a driver are dependent); it shows what the fold models'
+    /// predictions buy without the driver-level "+1", which with 15 drivers makes every
+    /// region above p = 15/16 the whole sphere.
+    CvPlusFrames,
 }
 
 impl ConformalMethod {
@@ -760,6 +766,7 @@ fn calibrate_with_folds(
         folds: fold_models,
         zone_scores,
         pooled_scores,
+        frame_units: options.method == ConformalMethod::CvPlusFrames,
     };
     Ok((calibration, Some(plus)))
 }
@@ -792,6 +799,8 @@ pub struct PlusCalibration {
     zone_scores: BTreeMap<Zone, Vec<(usize, Vec<f64>)>>,
     /// The same over all zones (the pooled calibration's shape).
     pooled_scores: Vec<(usize, Vec<f64>)>,
+    /// [`ConformalMethod::CvPlusFrames`]: the frames are the units of the correction.
+    frame_units: bool,
 }
 
 impl PlusCalibration {
@@ -817,12 +826,21 @@ impl PlusCalibration {
                 .get(&gaze.calibration.zone)
                 .unwrap_or(&self.pooled_scores)
         };
+        let members: Vec<_> = scores
+            .iter()
+            .map(|(d, v)| (fold_dists[self.driver_fold[*d]], v.as_slice()))
+            .collect();
+        let k = members.len() as f64;
+        let units = if self.frame_units {
+            let n = members.iter().map(|(_, v)| v.len()).sum::<usize>() as f64;
+            k * (n + 1.0) / n.max(1.0)
+        } else {
+            k + 1.0
+        };
         PlusRegion {
             shape: gaze.calibration.shape,
-            members: scores
-                .iter()
-                .map(|(d, v)| (fold_dists[self.driver_fold[*d]], v.as_slice()))
-                .collect(),
+            members,
+            units,
         }
     }
 }
@@ -833,13 +851,20 @@ impl PlusCalibration {
 pub struct PlusRegion<'a> {
     shape: [f64; 3],
     members: Vec<(GazeDistribution, &'a [f64])>,
+    /// The bound at level p is `p · units` (K + 1 for drivers as the units).
+    units: f64,
 }
 
 impl<'a> PlusRegion<'a> {
     /// A region from the zone's shape `C` and, per driver, the prediction of the model that
     /// left it out with its sorted scores.
     pub fn new(shape: [f64; 3], members: Vec<(GazeDistribution, &'a [f64])>) -> Self {
-        Self { shape, members }
+        let units = members.len() as f64 + 1.0;
+        Self {
+            shape,
+            members,
+            units,
+        }
     }
 
     /// The number of calibration drivers K.
@@ -867,9 +892,9 @@ impl<'a> PlusRegion<'a> {
             .sum()
     }
 
-    /// The count's bound at level p: `p (K + 1)`.
+    /// The count's bound at level p: `p (K + 1)` (frames as the units: `p K (N + 1) / N`).
     pub fn bound(&self, level: f64) -> f64 {
-        level * (self.members.len() as f64 + 1.0)
+        level * self.units
     }
 
     /// Whether (θ, φ) lies in the region of level `level` (`count < p (K + 1)`).
@@ -1188,6 +1213,18 @@ mod tests {
                     (grid / exact - 1.0).abs() < 0.01,
                     "p {p}: grid {grid} sr, quadrature {exact} sr"
                 );
+            }
+            // Frames as the units (CV+ frames): the driver-weighted quantile at p (N + 1) / N.
+            let n: usize = scores.iter().map(Vec::len).sum();
+            let frames = PlusRegion {
+                units: k as f64 * (n as f64 + 1.0) / n as f64,
+                ..region.clone()
+            };
+            let q = weighted_quantile(&weighted, 0.75 * (n as f64 + 1.0) / n as f64);
+            for _ in 0..400 {
+                let (u, v): (f64, f64) = (rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0));
+                let (theta, phi) = (dist.theta + u * dist.sd_theta, dist.phi + v * dist.sd_phi);
+                assert_eq!(frames.contains(0.75, theta, phi), u * u + v * v <= q);
             }
             // Too few drivers for 95%: p (K + 1) = 12.35 > K = 12, the whole sphere.
             assert!(region.is_sphere(0.95) && region.contains(0.95, 3.0, 1.5));

@@ -288,6 +288,11 @@ fn phase_value(p: &PhaseEvaluation) -> Value {
             "angular_error_deg": { "train": json_number(p.angular_error_deg[0]), "test": json_number(p.angular_error_deg[1]) },
             "solid_angle_95_sphere_share": json_number(p.solid_angle_95_share),
             "solid_angle_sphere_share": levels_value(&p.solid_angle_share),
+            "solid_angle_sphere_share_by_group": Group::ALL
+                .iter()
+                .zip(&p.solid_angle_share_by_group)
+                .map(|(g, row)| (g.as_str().to_owned(), levels_value(row)))
+                .collect::<Map<String, Value>>(),
         },
         "markers": markers,
         "folds": folds,

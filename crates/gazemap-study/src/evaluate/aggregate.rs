@@ -67,6 +67,14 @@ pub(super) fn aggregate(
     let solid_angle_95_share = mean_of(folds.iter().map(|f| Some(f.solid_angle_95_share)));
     let solid_angle_share =
         [0, 1, 2].map(|l| mean_of(folds.iter().map(|f| Some(f.solid_angle_share[l]))));
+    let solid_angle_share_by_group = [0, 1, 2, 3].map(|g| {
+        [0, 1, 2].map(|l| {
+            mean_of(folds.iter().map(|f| {
+                let a = f.solid_angle_share_by_group[g][l];
+                a.is_finite().then_some(a)
+            }))
+        })
+    });
     let mut reliability = [[f64::NAN; 19]; 4];
     for (g, row) in reliability.iter_mut().enumerate() {
         for (l, v) in row.iter_mut().enumerate() {
@@ -111,6 +119,7 @@ pub(super) fn aggregate(
         angular_error_deg,
         solid_angle_95_share,
         solid_angle_share,
+        solid_angle_share_by_group,
         reliability,
         markers,
         figure,

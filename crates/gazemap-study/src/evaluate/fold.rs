@@ -85,6 +85,8 @@ pub(super) fn run_fold(
     });
     // Mean solid angle of the test frames' regions at the table's levels.
     let mut solid = ([0.0; 3], 0usize);
+    // …and per group of the frame's true marker (what the group's frames get).
+    let mut solid_by_group = [([0.0; 3], 0usize); 4];
     let mut splits = [SplitResult::default(), SplitResult::default()];
     for (split, set) in [(Split::Train, &measured), (Split::Test, &test)] {
         let inputs: Vec<[f64; 6]> = set.iter().map(|s| s.input).collect();
@@ -213,6 +215,14 @@ pub(super) fn run_fold(
                             *sum += a;
                         }
                         solid.1 += 1;
+                        for (g, acc) in Group::ALL.iter().zip(solid_by_group.iter_mut()) {
+                            if groups.contains(*g, s.marker) {
+                                for (sum, a) in acc.0.iter_mut().zip(areas) {
+                                    *sum += a;
+                                }
+                                acc.1 += 1;
+                            }
+                        }
                     }
                 }
             }
@@ -270,6 +280,15 @@ pub(super) fn run_fold(
             solid_angle_95_sr,
             solid_angle_95_share: ConfidenceRegion::sphere_share(solid_angle_95_sr),
             solid_angle_share: solid_angle_sr.map(ConfidenceRegion::sphere_share),
+            solid_angle_share_by_group: solid_by_group.map(|(sum, n)| {
+                sum.map(|a| {
+                    if n == 0 {
+                        f64::NAN
+                    } else {
+                        ConfidenceRegion::sphere_share(a / n as f64)
+                    }
+                })
+            }),
             plus_fold_drivers: plus
                 .as_ref()
                 .map(|p| p.folds.iter().map(|m| m.drivers.clone()).collect())

@@ -132,6 +132,8 @@ pub struct FoldResult {
     /// Mean solid angle of the test frames' regions at 50, 75 and 95%, shares of the sphere
     /// (jackknife+ / CV+: on at most [`super::PLUS_SOLID_ANGLE_FRAMES`] frames).
     pub solid_angle_share: [f64; 3],
+    /// The same per group of the frames' true markers, `[group][level]` (NaN: no frame).
+    pub solid_angle_share_by_group: [[f64; 3]; 4],
     /// Jackknife+ / CV+ only: the training drivers of each fold model (never the test
     /// driver).
     pub plus_fold_drivers: Vec<Vec<String>>,
@@ -205,6 +207,8 @@ pub struct PhaseEvaluation {
     pub angular_error_deg: [f64; 2],
     /// Mean over folds of the mean solid angle (test) at 50, 75 and 95%, shares of the sphere.
     pub solid_angle_share: [f64; 3],
+    /// The same per group of the frames' true markers, `[group][level]`.
+    pub solid_angle_share_by_group: [[f64; 3]; 4],
     /// Mean over folds of the mean 95% solid angle (test), share of the sphere.
     pub solid_angle_95_share: f64,
     /// Reliability diagram: mean over folds of the test coverage of the ellipse at each
