@@ -27,6 +27,19 @@
 //! A zone with fewer than [`MIN_ZONE_DRIVERS`] drivers or [`MIN_ZONE_FRAMES`] scores uses the
 //! pooled calibration of all zones.
 //!
+//! 5. **Jackknife+ / CV+ at the driver level** ([`CalibrationOptions::method`],
+//!    [`ConformalMethod`]): instead of predicting a frame with the model of all training
+//!    drivers and comparing its score with the quantile (the default,
+//!    [`ConformalMethod::Jackknife`]: a split-style use of the held-out residuals), every
+//!    fold model predicts the frame and a direction y is in the level-p region when
+//!    `Σ_d F_d(y) < p (K + 1)`, `F_d(y)` the share of driver d's held-out scores (in the
+//!    frame's zone, under the zone's shape) below y's score under the model that left d out
+//!    ([`PlusCalibration`], [`PlusRegion`]). Not an ellipse: coverage is membership of the
+//!    truth, the solid angle is measured on a grid. [`calibrate_plus`] returns the fold
+//!    models; a model file does not carry them (training refuses the plus methods).
+//! 6. **Zones by head pose** ([`ZoneRule::HeadBins`]): bins of the normalized head yaw ×
+//!    pitch, known at prediction time without the model.
+//!
 //! # What is guaranteed, and what is not
 //!
 //! - **Holds (finite sample):** if the calibration scores and the new frame's score are
@@ -45,6 +58,19 @@
 //!   exactly, exchangeable. And the guarantee is per *predicted* zone: conditional on the true
 //!   marker group (Table I's columns) nothing is guaranteed, since frames of one true group fall
 //!   in several predicted zones.
+//! - **Jackknife+ / CV+ (driver level):** with i.i.d. drivers, a symmetric fit and **one
+//!   score per driver**, the region of level p covers a new driver's frame with probability
+//!   ≥ 1 − 2(1 − p) (Barber et al. 2021, Theorem 1, the driver as the unit; CV+ the same bound
+//!   up to a term of order K/n the paper gives). With many frames per driver, F_d averages the
+//!   driver's frames (the de-randomized version of picking one frame of each driver at
+//!   random); averaging costs at most another factor 2 on the miscoverage in the worst case
+//!   (averaged conformal p-values: Vovk & Wang 2020), so the bound that is proved for it is
+//!   1 − 4(1 − p); in practice (a test on exchangeable synthetic drivers) it covers ≈ p. The
+//!   bound needs `p (K + 1) ≤ K`: with 15 training drivers, p ≤ 15/16, so the 95% region is
+//!   the whole sphere. The zone is taken from the model of all training drivers, and the
+//!   hyperparameters and shapes from all training drivers: as above, nearly, not exactly,
+//!   symmetric. [`ConformalMethod::CvPlusFrames`] replaces `K + 1` by the frames' count
+//!   `K (N + 1) / N`: finite regions at 95%, no driver-level guarantee.
 
 use std::collections::{BTreeMap, BTreeSet};
 

@@ -103,7 +103,7 @@ pub struct FoldResult {
     /// Training frames measured for the train split (the sample; `n_train` with all).
     pub n_train_evaluated: usize,
     /// Binomial standard error of the train coverage from the sample, `[group][level]`
-    /// (see [`sample_standard_error`]; 0 when every training frame is measured).
+    /// (see [`super::sample_standard_error`]; 0 when every training frame is measured).
     pub train_sample_se: [[f64; 3]; 4],
     /// Test frames.
     pub n_test: usize,
@@ -121,7 +121,7 @@ pub struct FoldResult {
     /// The fold's calibration (`calibrated` only).
     #[serde(skip)]
     pub calibration: Option<crate::conformal::Calibration>,
-    /// Test frames inside the ellipse of each [`RELIABILITY_LEVELS`] level, per group
+    /// Test frames inside the ellipse of each [`super::RELIABILITY_LEVELS`] level, per group
     /// (`[group][level]`; the frames per group are `test.groups[g].n`).
     #[serde(skip)]
     pub reliability: [[usize; 19]; 4],
@@ -212,7 +212,7 @@ pub struct PhaseEvaluation {
     /// Mean over folds of the mean 95% solid angle (test), share of the sphere.
     pub solid_angle_95_share: f64,
     /// Reliability diagram: mean over folds of the test coverage of the ellipse at each
-    /// [`RELIABILITY_LEVELS`] level, `[group][level]` (as Table I).
+    /// [`super::RELIABILITY_LEVELS`] level, `[group][level]` (as Table I).
     pub reliability: [[f64; 19]; 4],
     /// Per marker, pooled over folds.
     pub markers: Vec<MarkerRow>,
