@@ -234,7 +234,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut variants = Vec::new();
     for spec in specs {
-        let Some((label, dir)) = spec.split_once('=') else {
+        let Some((label, dir)) = spec.rsplit_once('=') else {
             eprintln!("{spec:?}: expected LABEL=REPORT_DIR");
             std::process::exit(2);
         };
