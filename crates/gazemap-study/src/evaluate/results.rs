@@ -73,8 +73,14 @@ pub struct GpSummary {
     pub sigma_f: f64,
     /// ℓ (normalized input units).
     pub length_scale: f64,
-    /// σn, radians.
+    /// σn, radians: the noise standard deviation of a homoscedastic GP; with input-dependent
+    /// noise (`noise` ≠ `constant`) the noise at the centre of the training inputs (where the
+    /// noise basis is 0), not a noise level of every input.
     pub sigma_n: f64,
+    /// The noise basis: `constant` (one level σn), `linear` or `quadratic` (input-dependent).
+    pub noise: &'static str,
+    /// What `sigma_n` is, in words (`report.json` readers need not know the basis).
+    pub sigma_n_is: &'static str,
     /// Linear basis coefficients β̂ (intercept first).
     pub beta: Vec<f64>,
     /// Whether the hyperparameter search converged.
@@ -97,7 +103,7 @@ pub struct FoldResult {
     /// Training frames measured for the train split (the sample; `n_train` with all).
     pub n_train_evaluated: usize,
     /// Binomial standard error of the train coverage from the sample, `[group][level]`
-    /// (see [`sample_standard_error`]; 0 when every training frame is measured).
+    /// (see [`super::sample_standard_error`]; 0 when every training frame is measured).
     pub train_sample_se: [[f64; 3]; 4],
     /// Test frames.
     pub n_test: usize,
@@ -115,7 +121,7 @@ pub struct FoldResult {
     /// The fold's calibration (`calibrated` only).
     #[serde(skip)]
     pub calibration: Option<crate::conformal::Calibration>,
-    /// Test frames inside the ellipse of each [`RELIABILITY_LEVELS`] level, per group
+    /// Test frames inside the ellipse of each [`super::RELIABILITY_LEVELS`] level, per group
     /// (`[group][level]`; the frames per group are `test.groups[g].n`).
     #[serde(skip)]
     pub reliability: [[usize; 19]; 4],
@@ -123,6 +129,14 @@ pub struct FoldResult {
     pub solid_angle_95_sr: f64,
     /// The same as a share of the sphere.
     pub solid_angle_95_share: f64,
+    /// Mean solid angle of the test frames' regions at 50, 75 and 95%, shares of the sphere
+    /// (jackknife+ / CV+: on at most [`super::PLUS_SOLID_ANGLE_FRAMES`] frames).
+    pub solid_angle_share: [f64; 3],
+    /// The same per group of the frames' true markers, `[group][level]` (NaN: no frame).
+    pub solid_angle_share_by_group: [[f64; 3]; 4],
+    /// Jackknife+ / CV+ only: the training drivers of each fold model (never the test
+    /// driver).
+    pub plus_fold_drivers: Vec<Vec<String>>,
     /// Marker id → (train, test) counts and the test angular-error sum (degrees).
     #[serde(skip)]
     pub per_marker: BTreeMap<u32, MarkerCounts>,
@@ -191,10 +205,14 @@ pub struct PhaseEvaluation {
     pub nlpd: [f64; 2],
     /// Mean over folds of the angular error, degrees, (train, test).
     pub angular_error_deg: [f64; 2],
+    /// Mean over folds of the mean solid angle (test) at 50, 75 and 95%, shares of the sphere.
+    pub solid_angle_share: [f64; 3],
+    /// The same per group of the frames' true markers, `[group][level]`.
+    pub solid_angle_share_by_group: [[f64; 3]; 4],
     /// Mean over folds of the mean 95% solid angle (test), share of the sphere.
     pub solid_angle_95_share: f64,
     /// Reliability diagram: mean over folds of the test coverage of the ellipse at each
-    /// [`RELIABILITY_LEVELS`] level, `[group][level]` (as Table I).
+    /// [`super::RELIABILITY_LEVELS`] level, `[group][level]` (as Table I).
     pub reliability: [[f64; 19]; 4],
     /// Per marker, pooled over folds.
     pub markers: Vec<MarkerRow>,
