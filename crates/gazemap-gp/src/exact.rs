@@ -16,6 +16,8 @@
 //! aⱼ = αᵀ(∂C/∂θⱼ)α, α = C⁻¹r, and bⱼ = tr(P ∂C/∂θⱼ), P = C⁻¹ (plug-in; by the envelope
 //! theorem β̂ does not contribute) or P = C⁻¹ − C⁻¹H(HᵀC⁻¹H)⁻¹HᵀC⁻¹ (marginal).
 
+use std::sync::Mutex;
+
 use faer::{Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
@@ -115,6 +117,46 @@ impl CoreEval {
     }
 }
 
+/// The n×n buffers one exact problem reuses across the likelihood evaluations of a fit: the
+/// factors the search no longer holds (handed back by [`crate::search::Likelihood::recycle`]),
+/// the gradient's P, and faer's scratch (the inverse's n×n temporary). Without it every
+/// evaluation allocated and zeroed two or three fresh n×n matrices (32 MB each at n = 2000,
+/// just under glibc's mmap threshold, so freed ones stayed resident in the heap: the `paper`
+/// preset's peak RSS doubled). Reuse changes no floating-point operation: every buffer's
+/// content is overwritten before it is read.
+#[derive(Default)]
+pub(crate) struct Workspace {
+    free: Mutex<Vec<Mat<f64>>>,
+    scratch: Mutex<linalg::Scratch>,
+}
+
+/// Free n×n buffers kept at most (the search holds at most two factors at once: its best
+/// evaluation's and the pending one's; the gradient's P is the third).
+const WORKSPACE_BUFFERS: usize = 3;
+
+impl Workspace {
+    /// An n×n buffer of arbitrary content (zeros when none is free).
+    fn take(&self, n: usize) -> Mat<f64> {
+        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
+        match free.iter().position(|m| m.nrows() == n && m.ncols() == n) {
+            Some(i) => free.swap_remove(i),
+            None => Mat::zeros(n, n),
+        }
+    }
+
+    /// Hands an n×n buffer back for the next evaluation.
+    pub(crate) fn give(&self, m: Mat<f64>) {
+        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
+        if free.len() < WORKSPACE_BUFFERS && m.nrows() == m.ncols() && m.nrows() > 0 {
+            free.push(m);
+        }
+    }
+
+    fn scratch(&self) -> std::sync::MutexGuard<'_, linalg::Scratch> {
+        self.scratch.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
 /// The problem: data, design matrix (n×p) and β handling.
 pub(crate) struct ExactProblem<'a> {
     pub x: Rows<'a>,
@@ -123,6 +165,8 @@ pub(crate) struct ExactProblem<'a> {
     pub beta_mode: BetaMode,
     /// The noise features ψ(xᵢ), n×K column-major (K = 0: homoscedastic).
     pub psi: &'a [f64],
+    /// The n×n buffers reused across evaluations.
+    pub work: Workspace,
 }
 
 impl ExactProblem<'_> {
@@ -145,12 +189,26 @@ impl ExactProblem<'_> {
         let par = linalg::par();
         // C = R + λI + jitter·I, lower triangle.
         let diag = if v.is_empty() { lambda } else { lam_max };
-        let (l, jitter) = linalg::cholesky_with_jitter(n, 1.0 + diag, par, |mut a, jit| {
-            linalg::gram_lower(kernel, self.x, a.as_mut());
-            for i in 0..n {
-                a[(i, i)] += lam[i] + jit;
+        let buffer = self.work.take(n);
+        let built = linalg::cholesky_with_jitter_into(
+            buffer,
+            1.0 + diag,
+            par,
+            &mut self.work.scratch(),
+            |mut a, jit| {
+                linalg::gram_lower(kernel, self.x, a.as_mut());
+                for i in 0..n {
+                    a[(i, i)] += lam[i] + jit;
+                }
+            },
+        );
+        let (l, jitter) = match built {
+            Ok(done) => done,
+            Err((e, buffer)) => {
+                self.work.give(buffer);
+                return Err(e);
             }
-        })?;
+        };
         let half_logdet_c = linalg::half_logdet(l.as_ref());
 
         // GLS: G = L⁻¹H, A = GᵀG, β = A⁻¹ Gᵀ L⁻¹ y.
@@ -188,12 +246,18 @@ impl ExactProblem<'_> {
         } else {
             (Vec::new(), Vec::new())
         };
-        let factors = factors.then_some(ExactFactors { l, alpha, g, l_a });
         if !q.is_finite() || !half_logdet_c.is_finite() {
+            self.work.give(l);
             return Err(GpError::NonFiniteObjective {
                 theta: kernel.log_params(),
             });
         }
+        let factors = if factors {
+            Some(ExactFactors { l, alpha, g, l_a })
+        } else {
+            self.work.give(l);
+            None
+        };
         Ok(CoreEval {
             n,
             p,
@@ -228,7 +292,8 @@ impl ExactProblem<'_> {
         let par = linalg::par();
         // Only the lower triangle of P is read below (the contraction runs down each column
         // from the diagonal), so the inverse is not symmetrized.
-        let mut pm = linalg::inverse_lower_from_factor(l, par);
+        let mut pm = self.work.take(n);
+        linalg::inverse_lower_into(pm.as_mut(), l, par, &mut self.work.scratch());
         if self.beta_mode == BetaMode::Marginal && p > 0 {
             // P = C⁻¹ − T Tᵀ with T = L⁻ᵀ G L_A⁻ᵀ (n×p).
             let mut t = g.to_owned();
@@ -250,27 +315,31 @@ impl ExactProblem<'_> {
         // Per-column partial sums, then a sequential total: deterministic regardless of threads.
         let parts: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
-            .map(|j| {
-                let len = n - j;
-                let mut acc = vec![0.0; 2 * np];
-                let mut val = vec![0.0; len];
-                let mut grad = vec![0.0; np * len];
-                kernel.corr_grad_column(xc.range(j, len), self.x.row(j), &mut val, &mut grad);
-                let pcol = &linalg::col(pm.as_ref(), j)[j..];
-                let aj = alpha[j];
-                for k in 0..np {
-                    let gk = &grad[k * len..(k + 1) * len];
-                    // the diagonal once, the strict lower triangle twice (symmetry)
-                    let (mut sa, mut sp) = (0.0, 0.0);
-                    for ((g, a), p) in gk.iter().zip(&alpha[j..]).zip(pcol).skip(1) {
-                        sa += g * a;
-                        sp += g * p;
+            // one pair of column buffers per worker, not per column (each column's sums depend
+            // on that column only, so the result does not depend on the split)
+            .map_init(
+                || (vec![0.0; n], vec![0.0; np * n]),
+                |(val, grad), j| {
+                    let len = n - j;
+                    let mut acc = vec![0.0; 2 * np];
+                    let (val, grad) = (&mut val[..len], &mut grad[..np * len]);
+                    kernel.corr_grad_column(xc.range(j, len), self.x.row(j), val, grad);
+                    let pcol = &linalg::col(pm.as_ref(), j)[j..];
+                    let aj = alpha[j];
+                    for k in 0..np {
+                        let gk = &grad[k * len..(k + 1) * len];
+                        // the diagonal once, the strict lower triangle twice (symmetry)
+                        let (mut sa, mut sp) = (0.0, 0.0);
+                        for ((g, a), p) in gk.iter().zip(&alpha[j..]).zip(pcol).skip(1) {
+                            sa += g * a;
+                            sp += g * p;
+                        }
+                        acc[k] = gk[0] * aj * aj + 2.0 * aj * sa;
+                        acc[np + k] = gk[0] * pcol[0] + 2.0 * sp;
                     }
-                    acc[k] = gk[0] * aj * aj + 2.0 * aj * sa;
-                    acc[np + k] = gk[0] * pcol[0] + 2.0 * sp;
-                }
-                acc
-            })
+                    acc
+                },
+            )
             .collect();
         let mut grad_a = vec![0.0; np + 1];
         let mut grad_b = vec![0.0; np + 1];
@@ -295,6 +364,7 @@ impl ExactProblem<'_> {
             grad_a.extend(crate::noise::chain(&per_a, self.psi, kf));
             grad_b.extend(crate::noise::chain(&per_b, self.psi, kf));
         }
+        self.work.give(pm);
         (grad_a, grad_b)
     }
 }

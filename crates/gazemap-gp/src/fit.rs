@@ -8,7 +8,7 @@ use faer::MatRef;
 
 use crate::data::TrainingData;
 use crate::error::{GpError, Result};
-use crate::exact::{CoreEval, ExactFactors, ExactProblem};
+use crate::exact::{CoreEval, ExactFactors, ExactProblem, Workspace};
 use crate::kernel::{AnyKernel, Kernel};
 use crate::model::{GpModel, Predictor};
 use crate::observer::{FitEvent, FitObserver, Silent};
@@ -114,6 +114,10 @@ impl Likelihood for ExactProblem<'_> {
         core.grad_b = b;
         Ok(())
     }
+    /// The factor's n×n storage goes back to the problem's workspace.
+    fn recycle(&self, factors: ExactFactors) {
+        self.work.give(factors.l);
+    }
 }
 
 /// The exact problem of `data`: its design `h` (n×p column-major, from
@@ -136,6 +140,7 @@ fn exact_problem<'a>(
         } else {
             params.beta
         },
+        work: Workspace::default(),
     }
 }
 
@@ -336,5 +341,72 @@ impl ValidGpParams {
             beta: core.beta,
             jitter: core.jitter,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use faer::Mat;
+
+    use super::*;
+    use crate::data::Basis;
+    use crate::kernel::KernelKind;
+
+    fn problem_data() -> TrainingData {
+        // 40 seeded-looking points in 2-D (a fixed formula, no RNG needed)
+        let n = 40;
+        let x: Vec<f64> = (0..2 * n)
+            .map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 3.0)
+            .collect();
+        let y: Vec<f64> = (0..n)
+            .map(|i| (x[2 * i]).sin() + 0.3 * x[2 * i + 1] + 0.05 * ((i * 13 % 7) as f64 - 3.0))
+            .collect();
+        TrainingData::from_rows(x, 2, y).unwrap()
+    }
+
+    /// The workspace's reused n×n buffers change no number: an evaluation after the pool was
+    /// stocked with NaN-filled buffers (so that any read of stale content would show) equals a
+    /// fresh problem's bit for bit, value, gradient and factors, with the marginal β (whose
+    /// gradient writes the upper triangle of P) and without.
+    #[test]
+    fn reused_buffers_give_the_fresh_evaluation_bit_for_bit() {
+        let data = problem_data();
+        for beta in [BetaMode::Marginal, BetaMode::Plugin] {
+            let params = GpParams::new()
+                .basis(Basis::Linear)
+                .beta(beta)
+                .check()
+                .unwrap()
+                .0;
+            let (h, p) = data.design(params.basis).unwrap();
+            let kernel = AnyKernel::new(KernelKind::SquaredExponential, &[0.8]).unwrap();
+            let fresh = exact_problem(&params, &data, &h, p, &[]);
+            let (want, want_f) = fresh.evaluate(&kernel, 0.05, &[], true, true).unwrap();
+            let reused = exact_problem(&params, &data, &h, p, &[]);
+            // a first evaluation elsewhere, its factor handed back, then NaN-filled buffers
+            let other = AnyKernel::new(KernelKind::SquaredExponential, &[2.0]).unwrap();
+            // (the factor is then built in the first evaluation's P, the new P in a NaN buffer)
+            let (_, f) = reused.evaluate(&other, 0.3, &[], true, true).unwrap();
+            reused.work.give(Mat::from_fn(40, 40, |_, _| f64::NAN));
+            reused.work.give(Mat::from_fn(40, 40, |_, _| f64::NAN));
+            reused.recycle(f.unwrap());
+            let (got, got_f) = reused.evaluate_value(&kernel, 0.05, &[]).unwrap();
+            let mut got = got;
+            reused
+                .complete_gradient(&kernel, 0.05, &[], &mut got, got_f.as_ref())
+                .unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(got.q.to_bits(), want.q.to_bits(), "{beta:?} q");
+            assert_eq!(got.half_logdet_c.to_bits(), want.half_logdet_c.to_bits());
+            assert_eq!(bits(&got.beta), bits(&want.beta), "{beta:?} β");
+            assert_eq!(bits(&got.grad_a), bits(&want.grad_a), "{beta:?} aⱼ");
+            assert_eq!(bits(&got.grad_b), bits(&want.grad_b), "{beta:?} bⱼ");
+            let (gf, wf) = (got_f.unwrap(), want_f.unwrap());
+            assert_eq!(
+                gf.l, wf.l,
+                "{beta:?} factor (strict upper triangle zero too)"
+            );
+            assert_eq!(bits(&gf.alpha), bits(&wf.alpha));
+        }
     }
 }

@@ -3,7 +3,7 @@
 //! Cholesky A = LLᵀ with bounded jitter escalation, triangular solves, the inverse from a
 //! Cholesky factor, and the kernel correlation matrix built in parallel.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use faer::{Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
@@ -87,25 +87,77 @@ pub(crate) fn cholesky_with_jitter(
     n: usize,
     diag_scale: f64,
     par: Par,
-    mut build: impl FnMut(MatMut<'_, f64>, f64),
+    build: impl FnMut(MatMut<'_, f64>, f64),
 ) -> Result<(Mat<f64>, f64)> {
-    let mut a = Mat::<f64>::zeros(n, n);
+    let mut scratch = Scratch::default();
+    cholesky_with_jitter_into(Mat::zeros(n, n), diag_scale, par, &mut scratch, build)
+        .map_err(|(e, _)| e)
+}
+
+/// [`cholesky_with_jitter`] in the given square buffer `a` (its previous content is
+/// irrelevant: `build` overwrites the lower triangle, the strict upper triangle is zeroed),
+/// with the factorization's scratch from `scratch`; on failure the buffer is handed back with
+/// the error, so that a caller reusing buffers keeps it.
+pub(crate) fn cholesky_with_jitter_into(
+    mut a: Mat<f64>,
+    diag_scale: f64,
+    par: Par,
+    scratch: &mut Scratch,
+    mut build: impl FnMut(MatMut<'_, f64>, f64),
+) -> std::result::Result<(Mat<f64>, f64), (GpError, Mat<f64>)> {
+    let n = a.nrows();
+    assert_eq!(a.ncols(), n, "Cholesky of a non-square matrix");
+    let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default());
     let mut last_minor = 0;
     for &rel in &JITTER_LADDER {
         build(a.as_mut(), rel * diag_scale);
-        match cholesky_in_place(a.as_mut(), par) {
-            Ok(()) => {
+        let stack = scratch.stack(req);
+        match llt::factor::cholesky_in_place(
+            a.as_mut(),
+            Default::default(),
+            par,
+            stack,
+            Default::default(),
+        ) {
+            Ok(_) => {
                 zero_upper(a.as_mut());
                 return Ok((a, rel));
             }
-            Err(minor) => last_minor = minor,
+            Err(llt::factor::LltError::NonPositivePivot { index }) => last_minor = index,
         }
     }
-    Err(GpError::NotPositiveDefinite {
-        minor: last_minor,
-        size: n,
-        jitter: JITTER_LADDER[JITTER_LADDER.len() - 1],
-    })
+    Err((
+        GpError::NotPositiveDefinite {
+            minor: last_minor,
+            size: n,
+            jitter: JITTER_LADDER[JITTER_LADDER.len() - 1],
+        },
+        a,
+    ))
+}
+
+/// A reusable scratch buffer for faer's factorizations and inverses, grown on demand (faer's
+/// inverse needs an n×n temporary: 32 MB at n = 2000, which an exact fit would otherwise
+/// allocate at every gradient).
+#[derive(Default)]
+pub(crate) struct Scratch {
+    buf: Option<(MemBuffer, StackReq)>,
+}
+
+impl Scratch {
+    /// A stack of at least `req`, reusing the buffer when it is large enough.
+    pub fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        let grow = match &self.buf {
+            Some((_, have)) => have.or(req) != *have,
+            None => true,
+        };
+        if grow {
+            let have = self.buf.take().map_or(req, |(_, have)| have.or(req));
+            self.buf = Some((MemBuffer::new(have), have));
+        }
+        let (buf, _) = self.buf.as_mut().expect("allocated above");
+        MemStack::new(buf)
+    }
 }
 
 /// Cholesky of the small p×p matrix A = HᵀC⁻¹H (lower factor, upper zeroed), failing with
@@ -170,12 +222,32 @@ fn check_solve(l: MatRef<'_, f64>, b: MatRef<'_, f64>) {
 /// trace terms), it saves the strided copy into the upper triangle a full inverse needs.
 pub(crate) fn inverse_lower_from_factor(l: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let n = l.nrows();
-    assert_eq!(l.ncols(), n, "inverse from a non-square factor");
     let mut out = Mat::zeros(n, n);
-    let mut buf = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
-    let stack = MemStack::new(&mut buf);
-    llt::inverse::inverse(out.as_mut(), l, par, stack);
+    inverse_lower_into(out.as_mut(), l, par, &mut Scratch::default());
     out
+}
+
+/// [`inverse_lower_from_factor`] into the square `out` (any previous content is overwritten:
+/// the lower triangle by the inverse, the strict upper triangle by zeros), with the inverse's
+/// n×n temporary from `scratch`.
+pub(crate) fn inverse_lower_into(
+    mut out: MatMut<'_, f64>,
+    l: MatRef<'_, f64>,
+    par: Par,
+    scratch: &mut Scratch,
+) {
+    let n = l.nrows();
+    assert_eq!(l.ncols(), n, "inverse from a non-square factor");
+    assert_eq!(
+        (out.nrows(), out.ncols()),
+        (n, n),
+        "inverse of a {n}×{n} factor into a {}×{} matrix",
+        out.nrows(),
+        out.ncols()
+    );
+    let stack = scratch.stack(llt::inverse::inverse_scratch::<f64>(n, par));
+    llt::inverse::inverse(out.as_mut(), l, par, stack);
+    zero_upper(out);
 }
 
 /// (LLᵀ)⁻¹ from the square lower factor L; the full symmetric matrix is returned.

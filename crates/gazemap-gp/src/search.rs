@@ -66,6 +66,11 @@ pub(crate) trait Likelihood {
     ) -> Result<()> {
         Ok(())
     }
+    /// Takes back factors the search no longer needs (a rejected or superseded evaluation's),
+    /// so that the next evaluation can reuse their storage (default: dropped).
+    fn recycle(&self, factors: Self::Factors) {
+        drop(factors);
+    }
 }
 
 /// The result of [`fit_likelihood`]: hyperparameters, their kernel, the finished report and
@@ -284,7 +289,7 @@ struct SearchObjective<'a, P: Likelihood> {
 
 impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
     fn value(&mut self, u: &[f64]) -> Result<f64> {
-        self.pending = None;
+        self.discard_pending();
         let k = self.kernel0.n_params();
         let mut kernel = self.kernel0.clone();
         // profiled u = [η, ln λ, v], full u = [ln σf, η, ln σn, v]
@@ -335,14 +340,28 @@ impl<P: Likelihood> optim::Objective for SearchObjective<'_, P> {
             Some(s) => full_value_grad(&core, s).1,
         };
         if self.best.as_ref().is_none_or(|b| f < b.f) {
-            self.best = Some(Best {
+            let old = self.best.replace(Best {
                 u,
                 f,
                 core,
                 factors,
             });
+            if let Some(f) = old.and_then(|b| b.factors) {
+                self.problem.recycle(f);
+            }
+        } else if let Some(f) = factors {
+            self.problem.recycle(f);
         }
         Ok(g.iter().map(|v| -v).collect())
+    }
+}
+
+impl<P: Likelihood> SearchObjective<'_, P> {
+    /// Drops the pending evaluation (its gradient was not asked for), recycling its factors.
+    fn discard_pending(&mut self) {
+        if let Some(f) = self.pending.take().and_then(|p| p.factors) {
+            self.problem.recycle(f);
+        }
     }
 }
 
@@ -446,9 +465,16 @@ fn optimize<P: Likelihood>(
         return Err(first_err.expect("no run succeeded, so one failed"));
     };
     // The optimizer's best point was evaluated during the search: reuse that evaluation.
+    objective.discard_pending();
     let (mut best_core, mut best_factors) = match objective.best.take() {
         Some(b) if b.u == best.x => (Some(b.core), b.factors),
-        _ => (None, None),
+        Some(b) => {
+            if let Some(f) = b.factors {
+                problem.recycle(f);
+            }
+            (None, None)
+        }
+        None => (None, None),
     };
     let mut hyper = if profiled {
         let lambda = best.x[k].exp();
@@ -502,7 +528,9 @@ fn optimize<P: Likelihood>(
             )?;
             hyper = cont.hyper;
             best_core = cont.core;
-            best_factors = cont.factors;
+            if let Some(f) = std::mem::replace(&mut best_factors, cont.factors) {
+                problem.recycle(f);
+            }
             best.iterations += cont.report.iterations;
             evaluations += cont.report.evaluations;
             best.reason = cont.report.stop_reason.unwrap_or(StopReason::MaxIterations);
