@@ -119,37 +119,26 @@ impl CoreEval {
 
 /// The n×n buffers one exact problem reuses across the likelihood evaluations of a fit: the
 /// factors the search no longer holds (handed back by [`crate::search::Likelihood::recycle`]),
-/// the gradient's P, and faer's scratch (the inverse's n×n temporary). Without it every
-/// evaluation allocated and zeroed two or three fresh n×n matrices (32 MB each at n = 2000,
-/// just under glibc's mmap threshold, so freed ones stayed resident in the heap: the `paper`
-/// preset's peak RSS doubled). Reuse changes no floating-point operation: every buffer's
-/// content is overwritten before it is read.
+/// the gradient's P, and faer's scratch (the inverse's n×n temporary), drawn from and returned
+/// to the process-wide cache of [`linalg::take_square`] (so a finished fit's buffers serve the
+/// next). Without it every evaluation allocated and zeroed two or three fresh n×n matrices
+/// (32 MB each at n = 2000, just under glibc's mmap threshold, so freed ones stayed resident:
+/// the `paper` preset's peak RSS doubled). Reuse changes no floating-point operation: every
+/// buffer's content is overwritten before it is read.
 #[derive(Default)]
 pub(crate) struct Workspace {
-    free: Mutex<Vec<Mat<f64>>>,
     scratch: Mutex<linalg::Scratch>,
 }
 
-/// Free n×n buffers kept at most (the search holds at most two factors at once: its best
-/// evaluation's and the pending one's; the gradient's P is the third).
-const WORKSPACE_BUFFERS: usize = 3;
-
 impl Workspace {
-    /// An n×n buffer of arbitrary content (zeros when none is free).
+    /// An n×n buffer of arbitrary content (zeros when none is cached).
     fn take(&self, n: usize) -> Mat<f64> {
-        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
-        match free.iter().position(|m| m.nrows() == n && m.ncols() == n) {
-            Some(i) => free.swap_remove(i),
-            None => Mat::zeros(n, n),
-        }
+        linalg::take_square(n)
     }
 
     /// Hands an n×n buffer back for the next evaluation.
     pub(crate) fn give(&self, m: Mat<f64>) {
-        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
-        if free.len() < WORKSPACE_BUFFERS && m.nrows() == m.ncols() && m.nrows() > 0 {
-            free.push(m);
-        }
+        linalg::give_square(m);
     }
 
     fn scratch(&self) -> std::sync::MutexGuard<'_, linalg::Scratch> {

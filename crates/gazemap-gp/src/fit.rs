@@ -353,10 +353,11 @@ mod tests {
     use crate::kernel::KernelKind;
 
     fn problem_data() -> TrainingData {
-        // 40 seeded-looking points in 2-D (a fixed formula, no RNG needed)
-        let n = 40;
+        // 400 scattered points in 2-D (a fixed formula, no RNG needed), so that the n×n buffers
+        // are large enough for the process-wide cache
+        let n = 400;
         let x: Vec<f64> = (0..2 * n)
-            .map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 3.0)
+            .map(|i| ((i * 7919 % 1009) as f64 / 1009.0 - 0.5) * 3.0)
             .collect();
         let y: Vec<f64> = (0..n)
             .map(|i| (x[2 * i]).sin() + 0.3 * x[2 * i + 1] + 0.05 * ((i * 13 % 7) as f64 - 3.0))
@@ -385,10 +386,11 @@ mod tests {
             let reused = exact_problem(&params, &data, &h, p, &[]);
             // a first evaluation elsewhere, its factor handed back, then NaN-filled buffers
             let other = AnyKernel::new(KernelKind::SquaredExponential, &[2.0]).unwrap();
-            // (the factor is then built in the first evaluation's P, the new P in a NaN buffer)
+            // (the cache is process-wide, so which buffer serves which matrix depends on the
+            // other tests running; every choice must give the same bits)
             let (_, f) = reused.evaluate(&other, 0.3, &[], true, true).unwrap();
-            reused.work.give(Mat::from_fn(40, 40, |_, _| f64::NAN));
-            reused.work.give(Mat::from_fn(40, 40, |_, _| f64::NAN));
+            reused.work.give(Mat::from_fn(400, 400, |_, _| f64::NAN));
+            reused.work.give(Mat::from_fn(400, 400, |_, _| f64::NAN));
             reused.recycle(f.unwrap());
             let (got, got_f) = reused.evaluate_value(&kernel, 0.05, &[]).unwrap();
             let mut got = got;

@@ -3,6 +3,8 @@
 //! Cholesky A = LLᵀ with bounded jitter escalation, triangular solves, the inverse from a
 //! Cholesky factor, and the kernel correlation matrix built in parallel.
 
+use std::sync::Mutex;
+
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use faer::{Mat, MatMut, MatRef, Par};
@@ -136,6 +138,46 @@ pub(crate) fn cholesky_with_jitter_into(
     ))
 }
 
+/// Process-wide cache of large square buffers (exact GPs' n×n factors and inverses), shared by
+/// every fit of the process: the buffers of a finished fit (and of a dropped model's factor)
+/// serve the next fit instead of going back to the allocator. glibc keeps freed blocks just
+/// under its 32 MiB mmap cap (a 2000×2000 matrix is 32 MB) in its heaps and per-thread arenas,
+/// so churning them across the 64 fits of a `paper` evaluation raised its peak RSS far above
+/// the live memory; with the cache, the peak is what the fits running at once need.
+static SQUARE_POOL: Mutex<Vec<Mat<f64>>> = Mutex::new(Vec::new());
+/// At most this many cached buffers, and only matrices of at least `POOLED_MIN_ELEMENTS`
+/// elements (smaller ones are cheap to allocate and come from the allocator's small bins).
+const SQUARE_POOL_MAX: usize = 8;
+const POOLED_MIN_ELEMENTS: usize = 1 << 17;
+/// Cached scratch buffers (faer's inverse needs an n×n temporary), at most this many.
+static SCRATCH_POOL: Mutex<Vec<(MemBuffer, StackReq)>> = Mutex::new(Vec::new());
+const SCRATCH_POOL_MAX: usize = 4;
+
+/// An n×n matrix of arbitrary content from the cache (zeros when none fits): the caller
+/// overwrites what it reads.
+pub(crate) fn take_square(n: usize) -> Mat<f64> {
+    if n * n >= POOLED_MIN_ELEMENTS {
+        let mut pool = SQUARE_POOL.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = pool.iter().position(|m| m.nrows() == n && m.ncols() == n) {
+            return pool.swap_remove(i);
+        }
+    }
+    Mat::zeros(n, n)
+}
+
+/// Hands a square matrix to the cache (dropped when small, not square, or the cache is full;
+/// when full, the oldest buffer makes room, so that the cache follows the current size).
+pub(crate) fn give_square(m: Mat<f64>) {
+    if m.nrows() != m.ncols() || m.nrows() * m.ncols() < POOLED_MIN_ELEMENTS {
+        return;
+    }
+    let mut pool = SQUARE_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if pool.len() >= SQUARE_POOL_MAX {
+        pool.remove(0);
+    }
+    pool.push(m);
+}
+
 /// A reusable scratch buffer for faer's factorizations and inverses, grown on demand (faer's
 /// inverse needs an n×n temporary: 32 MB at n = 2000, which an exact fit would otherwise
 /// allocate at every gradient).
@@ -145,8 +187,15 @@ pub(crate) struct Scratch {
 }
 
 impl Scratch {
-    /// A stack of at least `req`, reusing the buffer when it is large enough.
+    /// A stack of at least `req`, reusing the buffer when it is large enough (or a cached one
+    /// of a finished fit).
     pub fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        if self.buf.is_none() {
+            let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(i) = pool.iter().position(|(_, have)| have.or(req) == *have) {
+                self.buf = Some(pool.swap_remove(i));
+            }
+        }
         let grow = match &self.buf {
             Some((_, have)) => have.or(req) != *have,
             None => true,
@@ -157,6 +206,21 @@ impl Scratch {
         }
         let (buf, _) = self.buf.as_mut().expect("allocated above");
         MemStack::new(buf)
+    }
+}
+
+impl Drop for Scratch {
+    /// A large scratch buffer goes to the process-wide cache for the next fit.
+    fn drop(&mut self) {
+        if let Some((buf, have)) = self.buf.take()
+            && have.size_bytes() >= POOLED_MIN_ELEMENTS * 8
+        {
+            let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+            if pool.len() >= SCRATCH_POOL_MAX {
+                pool.remove(0);
+            }
+            pool.push((buf, have));
+        }
     }
 }
 

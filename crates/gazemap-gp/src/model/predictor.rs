@@ -37,6 +37,14 @@ pub(crate) struct Predictor {
     pub marginal: Option<(Mat<f64>, Mat<f64>)>,
 }
 
+impl Drop for Predictor {
+    /// A large factor's storage goes to the process-wide cache of square buffers, where the
+    /// next exact fit takes it (see [`linalg::give_square`]).
+    fn drop(&mut self) {
+        linalg::give_square(std::mem::replace(&mut self.l, Mat::new()));
+    }
+}
+
 impl Predictor {
     /// The dimension-major copy of row-major centres, for `centers_cols`.
     pub fn columns(centers: &[f64], dim: usize) -> Vec<f64> {
