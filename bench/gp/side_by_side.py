@@ -27,7 +27,14 @@ CRITERION_ARGS = ["--warm-up-time", "1", "--measurement-time", "3", "--noplot"]
 
 
 def build(tree):
-    """Builds the tree's `gp` bench; returns its executable."""
+    """Builds the tree's `gp` bench; returns its executable. The crate's sources are touched
+    first: cargo names a workspace member's artifacts without its absolute path, so two trees
+    share one bench executable in a shared target directory, and a `git archive` copy carries
+    its commit's (older) modification times, which cargo would take for "up to date"."""
+    for dirpath, _, files in os.walk(os.path.join(tree, "crates", "gazemap-gp")):
+        for f in files:
+            if f.endswith(".rs") or f == "Cargo.toml":
+                os.utime(os.path.join(dirpath, f))
     out = subprocess.run(
         ["cargo", "bench", "-p", "gazemap-gp", "--bench", "gp", "--no-run",
          "--message-format=json"],
@@ -91,7 +98,7 @@ def main():
         print("| --- |" + " ---: |" * (2 * len(names) - 1))
         for b in sorted(best[first]):
             t = [best[n].get(b, float("nan")) for n in names]
-            cells = [f"{v * 1e3:.2f} ms" for v in t]
+            cells = [f"{v * 1e3:.2f} ms" if v >= 1e-3 else f"{v * 1e6:.2f} µs" for v in t]
             ratios = [f"{v / t[0]:.3f}" for v in t[1:]]
             print(f"| {b} | " + " | ".join(cells + ratios) + " |")
     finally:
