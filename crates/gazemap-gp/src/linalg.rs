@@ -3,7 +3,9 @@
 //! Cholesky A = LLᵀ with bounded jitter escalation, triangular solves, the inverse from a
 //! Cholesky factor, and the kernel correlation matrix built in parallel.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
+use std::sync::Mutex;
+
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use faer::{Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
@@ -87,25 +89,139 @@ pub(crate) fn cholesky_with_jitter(
     n: usize,
     diag_scale: f64,
     par: Par,
-    mut build: impl FnMut(MatMut<'_, f64>, f64),
+    build: impl FnMut(MatMut<'_, f64>, f64),
 ) -> Result<(Mat<f64>, f64)> {
-    let mut a = Mat::<f64>::zeros(n, n);
+    let mut scratch = Scratch::default();
+    cholesky_with_jitter_into(Mat::zeros(n, n), diag_scale, par, &mut scratch, build)
+        .map_err(|(e, _)| e)
+}
+
+/// [`cholesky_with_jitter`] in the given square buffer `a` (its previous content is
+/// irrelevant: `build` overwrites the lower triangle, the strict upper triangle is zeroed),
+/// with the factorization's scratch from `scratch`; on failure the buffer is handed back with
+/// the error, so that a caller reusing buffers keeps it.
+pub(crate) fn cholesky_with_jitter_into(
+    mut a: Mat<f64>,
+    diag_scale: f64,
+    par: Par,
+    scratch: &mut Scratch,
+    mut build: impl FnMut(MatMut<'_, f64>, f64),
+) -> std::result::Result<(Mat<f64>, f64), (GpError, Mat<f64>)> {
+    let n = a.nrows();
+    assert_eq!(a.ncols(), n, "Cholesky of a non-square matrix");
+    let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default());
     let mut last_minor = 0;
     for &rel in &JITTER_LADDER {
         build(a.as_mut(), rel * diag_scale);
-        match cholesky_in_place(a.as_mut(), par) {
-            Ok(()) => {
+        let stack = scratch.stack(req);
+        match llt::factor::cholesky_in_place(
+            a.as_mut(),
+            Default::default(),
+            par,
+            stack,
+            Default::default(),
+        ) {
+            Ok(_) => {
                 zero_upper(a.as_mut());
                 return Ok((a, rel));
             }
-            Err(minor) => last_minor = minor,
+            Err(llt::factor::LltError::NonPositivePivot { index }) => last_minor = index,
         }
     }
-    Err(GpError::NotPositiveDefinite {
-        minor: last_minor,
-        size: n,
-        jitter: JITTER_LADDER[JITTER_LADDER.len() - 1],
-    })
+    Err((
+        GpError::NotPositiveDefinite {
+            minor: last_minor,
+            size: n,
+            jitter: JITTER_LADDER[JITTER_LADDER.len() - 1],
+        },
+        a,
+    ))
+}
+
+/// Process-wide cache of large square buffers (exact GPs' n×n factors and inverses), shared by
+/// every fit of the process: the buffers of a finished fit (and of a dropped model's factor)
+/// serve the next fit instead of going back to the allocator. glibc keeps freed blocks just
+/// under its 32 MiB mmap cap (a 2000×2000 matrix is 32 MB) in its heaps and per-thread arenas,
+/// so churning them across the 64 fits of a `paper` evaluation raised its peak RSS far above
+/// the live memory; with the cache, the peak is what the fits running at once need.
+static SQUARE_POOL: Mutex<Vec<Mat<f64>>> = Mutex::new(Vec::new());
+/// At most this many cached buffers, and only matrices of at least `POOLED_MIN_ELEMENTS`
+/// elements (smaller ones are cheap to allocate and come from the allocator's small bins).
+const SQUARE_POOL_MAX: usize = 8;
+const POOLED_MIN_ELEMENTS: usize = 1 << 17;
+/// Cached scratch buffers (faer's inverse needs an n×n temporary), at most this many.
+static SCRATCH_POOL: Mutex<Vec<(MemBuffer, StackReq)>> = Mutex::new(Vec::new());
+const SCRATCH_POOL_MAX: usize = 4;
+
+/// An n×n matrix of arbitrary content from the cache (zeros when none fits): the caller
+/// overwrites what it reads.
+pub(crate) fn take_square(n: usize) -> Mat<f64> {
+    if n * n >= POOLED_MIN_ELEMENTS {
+        let mut pool = SQUARE_POOL.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = pool.iter().position(|m| m.nrows() == n && m.ncols() == n) {
+            return pool.swap_remove(i);
+        }
+    }
+    Mat::zeros(n, n)
+}
+
+/// Hands a square matrix to the cache (dropped when small, not square, or the cache is full;
+/// when full, the oldest buffer makes room, so that the cache follows the current size).
+pub(crate) fn give_square(m: Mat<f64>) {
+    if m.nrows() != m.ncols() || m.nrows() * m.ncols() < POOLED_MIN_ELEMENTS {
+        return;
+    }
+    let mut pool = SQUARE_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if pool.len() >= SQUARE_POOL_MAX {
+        pool.remove(0);
+    }
+    pool.push(m);
+}
+
+/// A reusable scratch buffer for faer's factorizations and inverses, grown on demand (faer's
+/// inverse needs an n×n temporary: 32 MB at n = 2000, which an exact fit would otherwise
+/// allocate at every gradient).
+#[derive(Default)]
+pub(crate) struct Scratch {
+    buf: Option<(MemBuffer, StackReq)>,
+}
+
+impl Scratch {
+    /// A stack of at least `req`, reusing the buffer when it is large enough (or a cached one
+    /// of a finished fit).
+    pub fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        if self.buf.is_none() {
+            let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(i) = pool.iter().position(|(_, have)| have.or(req) == *have) {
+                self.buf = Some(pool.swap_remove(i));
+            }
+        }
+        let grow = match &self.buf {
+            Some((_, have)) => have.or(req) != *have,
+            None => true,
+        };
+        if grow {
+            let have = self.buf.take().map_or(req, |(_, have)| have.or(req));
+            self.buf = Some((MemBuffer::new(have), have));
+        }
+        let (buf, _) = self.buf.as_mut().expect("allocated above");
+        MemStack::new(buf)
+    }
+}
+
+impl Drop for Scratch {
+    /// A large scratch buffer goes to the process-wide cache for the next fit.
+    fn drop(&mut self) {
+        if let Some((buf, have)) = self.buf.take()
+            && have.size_bytes() >= POOLED_MIN_ELEMENTS * 8
+        {
+            let mut pool = SCRATCH_POOL.lock().unwrap_or_else(|e| e.into_inner());
+            if pool.len() >= SCRATCH_POOL_MAX {
+                pool.remove(0);
+            }
+            pool.push((buf, have));
+        }
+    }
 }
 
 /// Cholesky of the small p×p matrix A = HᵀC⁻¹H (lower factor, upper zeroed), failing with
@@ -170,12 +286,32 @@ fn check_solve(l: MatRef<'_, f64>, b: MatRef<'_, f64>) {
 /// trace terms), it saves the strided copy into the upper triangle a full inverse needs.
 pub(crate) fn inverse_lower_from_factor(l: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let n = l.nrows();
-    assert_eq!(l.ncols(), n, "inverse from a non-square factor");
     let mut out = Mat::zeros(n, n);
-    let mut buf = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, par));
-    let stack = MemStack::new(&mut buf);
-    llt::inverse::inverse(out.as_mut(), l, par, stack);
+    inverse_lower_into(out.as_mut(), l, par, &mut Scratch::default());
     out
+}
+
+/// [`inverse_lower_from_factor`] into the square `out` (any previous content is overwritten:
+/// the lower triangle by the inverse, the strict upper triangle by zeros), with the inverse's
+/// n×n temporary from `scratch`.
+pub(crate) fn inverse_lower_into(
+    mut out: MatMut<'_, f64>,
+    l: MatRef<'_, f64>,
+    par: Par,
+    scratch: &mut Scratch,
+) {
+    let n = l.nrows();
+    assert_eq!(l.ncols(), n, "inverse from a non-square factor");
+    assert_eq!(
+        (out.nrows(), out.ncols()),
+        (n, n),
+        "inverse of a {n}×{n} factor into a {}×{} matrix",
+        out.nrows(),
+        out.ncols()
+    );
+    let stack = scratch.stack(llt::inverse::inverse_scratch::<f64>(n, par));
+    llt::inverse::inverse(out.as_mut(), l, par, stack);
+    zero_upper(out);
 }
 
 /// (LLᵀ)⁻¹ from the square lower factor L; the full symmetric matrix is returned.
