@@ -3,6 +3,7 @@
 
 use clap::ValueEnum;
 use gazemap_formats::Phase;
+use gazemap_study::region::RegionKind;
 
 /// A study phase on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -19,6 +20,31 @@ impl From<PhaseArg> for Phase {
             PhaseArg::Parked => Phase::Parked,
             PhaseArg::Driving => Phase::Driving,
         }
+    }
+}
+
+/// A confidence region's definition on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RegionArg {
+    /// The joint 2-D ellipse with the χ² (2 dof) radius.
+    Ellipse,
+    /// The rectangle of the per-axis central intervals.
+    PerAxis,
+}
+
+impl From<RegionArg> for RegionKind {
+    fn from(r: RegionArg) -> Self {
+        match r {
+            RegionArg::Ellipse => RegionKind::Ellipse,
+            RegionArg::PerAxis => RegionKind::PerAxis,
+        }
+    }
+}
+
+impl RegionArg {
+    /// The library's region kind.
+    pub fn kind(self) -> RegionKind {
+        RegionKind::from(self)
     }
 }
 

@@ -20,8 +20,8 @@ use gazemap_study::{
     GazeModel, Normalization, PredictOptions, StreamPredictor, StreamSetup, StudyError,
 };
 
-use crate::cmd::args::flag_of;
-use crate::cmd::study::{PoseNormArg, RegionArg, report_skipped};
+use crate::cmd::args::{RegionArg, flag_of};
+use crate::cmd::study::{PoseNormArg, report_skipped};
 use crate::exit::UsageError;
 
 /// Predict the gaze distribution of every frame of a head-pose stream, as JSON Lines.

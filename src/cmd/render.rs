@@ -32,6 +32,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
+use crate::cmd::args::{RegionArg, flag_of};
 use crate::exit::UsageError;
 
 /// The surface the gaze is mapped onto.
@@ -43,15 +44,6 @@ pub enum SurfaceArg {
     Windshield,
     /// The road plane, --road-height-m below the scene camera (mounted level).
     Road,
-}
-
-/// Region definition of the contours.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ContourRegionArg {
-    /// The joint 2-D ellipse (χ², 2 dof).
-    Ellipse,
-    /// The rectangle of the per-axis intervals.
-    PerAxis,
 }
 
 /// Draw gaze maps (the paper's Fig. 6): the predicted gaze distribution on a surface seen
@@ -114,8 +106,8 @@ pub struct RenderArgs {
     #[arg(long)]
     pub accumulate: bool,
     /// Region definition of the contours (with --predictions: the file's).
-    #[arg(long, value_enum, default_value = "ellipse")]
-    pub region: ContourRegionArg,
+    #[arg(long, value_enum, default_value_t = flag_of(RegionKind::default()).expect("a flag"))]
+    pub region: RegionArg,
     /// Frame rate written in the YUV4MPEG2 header.
     #[arg(long, value_name = "N", default_value_t = gazemap_maps::DEFAULT_Y4M_FPS)]
     pub fps: u32,
@@ -329,10 +321,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
     // Predictions: from the file, or from the model with whole-input normalization.
     let mut predicted: BTreeMap<(String, Phase, u64), (GazeDistribution, RegionKind, Calibrated)> =
         BTreeMap::new();
-    let default_region = match args.region {
-        ContourRegionArg::Ellipse => RegionKind::Ellipse,
-        ContourRegionArg::PerAxis => RegionKind::PerAxis,
-    };
+    let default_region = args.region.kind();
     // Malformed prediction lines: reported and skipped; the run still exits 2 for them.
     let mut skipped_lines = 0usize;
     if let Some(path) = &args.predictions {

@@ -25,7 +25,7 @@ use gazemap_study::{
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::cmd::args::{PhaseArg, flag_of};
+use crate::cmd::args::{PhaseArg, RegionArg, flag_of};
 use crate::exit::UsageError;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -155,14 +155,6 @@ impl From<NoiseArg> for NoiseModel {
     }
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum RegionArg {
-    /// The joint 2-D ellipse with the χ² (2 dof) radius.
-    Ellipse,
-    /// The rectangle of the per-axis central intervals.
-    PerAxis,
-}
-
 impl From<PresetArg> for Preset {
     fn from(p: PresetArg) -> Self {
         match p {
@@ -213,26 +205,11 @@ impl From<ZonesArg> for ZoneRule {
     }
 }
 
-impl From<RegionArg> for RegionKind {
-    fn from(r: RegionArg) -> Self {
-        match r {
-            RegionArg::Ellipse => RegionKind::Ellipse,
-            RegionArg::PerAxis => RegionKind::PerAxis,
-        }
-    }
-}
-
-impl RegionArg {
-    pub(crate) fn kind(self) -> RegionKind {
-        RegionKind::from(self)
-    }
-}
-
 /// What an evaluation measures, shared by `demo` and `evaluate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct MeasureArgs {
     /// Region definition of the coverage.
-    #[arg(long, value_enum, default_value = "ellipse")]
+    #[arg(long, value_enum, default_value_t = flag_of(RegionKind::default()).expect("a flag"))]
     pub region: RegionArg,
     /// Training frames per fold that measure the train split (coverage, NLPD, angular
     /// error): a seeded random sample of N, or `all` (also 0). Test frames are always all

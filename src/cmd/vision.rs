@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
+use gazemap_formats::import::ImportOptions;
 use gazemap_formats::{CameraFile, FrameRecord, FramesWriter, Headband, Phase};
 use gazemap_geometry::{DriverCamera, EulerAngles};
 use gazemap_vision::{
@@ -178,7 +179,7 @@ pub struct HeadposeArgs {
     #[arg(long)]
     pub driver: Option<String>,
     /// Study phase written into the CSV.
-    #[arg(long, value_enum, default_value_t = PhaseArg::Parked)]
+    #[arg(long, value_enum, default_value_t = flag_of(ImportOptions::default().phase).expect("a flag"))]
     pub phase: PhaseArg,
     /// Frames per second for time_s (default: the y4m header's rate, else 30).
     #[arg(long, value_name = "FPS")]

@@ -35,10 +35,13 @@ use std::sync::OnceLock;
 use crate::StudyError;
 
 /// How a confidence region is defined.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum RegionKind {
-    /// The joint 2-D ellipse with the χ² (2 dof) radius (primary).
+    /// The joint 2-D ellipse with the χ² (2 dof) radius (primary, the default).
+    #[default]
     Ellipse,
     /// The rectangle of the per-axis central intervals (joint level p²).
     PerAxis,
