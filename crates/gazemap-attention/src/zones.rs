@@ -36,6 +36,7 @@ use rayon::prelude::*;
 use crate::AttentionError;
 
 mod columns;
+mod converged;
 mod kinks;
 mod quadrature;
 

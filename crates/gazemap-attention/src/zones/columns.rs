@@ -29,12 +29,12 @@
 //! radius of the r = 5.26 disk (mass beyond 1e-6) takes one classification.
 
 use std::f64::consts::PI;
-use std::sync::OnceLock;
 
 use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
+use super::converged::{CONVERGED, simpson_all};
 use super::kinks::{CellGeometry, Kink};
 use super::quadrature::GridWorkspace;
 use super::{AngleGaussian, ZoneSet, to_camera};
@@ -46,13 +46,6 @@ const WINDOW: f64 = 6.0;
 const FAST_WINDOW: f64 = 4.5;
 /// Radius, in σ, of the disk whose single zone skips the quadrature (mass beyond: 1e-6).
 const DISK: f64 = 5.26;
-/// Levels of the dyadic nodes in t (`k / 2^LEVELS`).
-const LEVELS: u32 = 12;
-/// Base intervals of t (a power of two).
-const BASE: usize = 8;
-
-/// Tolerance of the converged reference ([`ZoneSet::masses_converged_of`]).
-const CONVERGED: f64 = 1e-9;
 /// Kinks farther than this whitened radius from the mean (u² + z², u in σθ, z the φ offset
 /// from the column's conditional mean in its σ) are not breaks of the θ quadrature.
 const KINK_R: f64 = 4.0;
@@ -63,9 +56,6 @@ const SMALL_MASS: f64 = 1e-2;
 const PIECE_TOL: f64 = 3e-3;
 /// Most halvings of a piece.
 const MAX_DEPTH: u32 = 8;
-
-/// A zone's weighted share of a column above which it counts as present in the column.
-const ONSET: f64 = 1e-6;
 
 /// Reusable buffers of [`ZoneSet::masses`].
 #[derive(Debug, Clone, Default)]
@@ -102,35 +92,6 @@ impl MassWorkspace {
     }
 }
 
-/// The dyadic nodes `t = k / 2^LEVELS` of the θ quadrature: `u = 2 Φ⁻¹(t)` and the weight
-/// `dp/dt = 2 e^{−3u²/8}` of the Gaussian's mass `p = Φ(u)` (0 at the ends).
-fn nodes() -> &'static [(f64, f64)] {
-    static TABLE: OnceLock<Vec<(f64, f64)>> = OnceLock::new();
-    TABLE.get_or_init(|| {
-        let n = 1usize << LEVELS;
-        (0..=n)
-            .map(|k| {
-                if k == 0 || k == n {
-                    return (0.0, 0.0);
-                }
-                let t = k as f64 / n as f64;
-                // Bisection on Φ (monotone), 60 halvings of [−8, 8].
-                let (mut lo, mut hi) = (-8.0f64, 8.0f64);
-                for _ in 0..60 {
-                    let mid = 0.5 * (lo + hi);
-                    if normal_cdf(mid) < t {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                let u = lo + hi; // 2 × the midpoint: u = 2 Φ⁻¹(t)
-                (u, 2.0 * (-0.375 * u * u).exp())
-            })
-            .collect()
-    })
-}
-
 /// The standard normal CDF, absolute error below 1e-7: `Φ(x) = (1 + erf(x/√2))/2` with
 /// Abramowitz & Stegun 7.1.26 for erf (|error| ≤ 1.5e-7).
 pub(crate) fn normal_cdf(x: f64) -> f64 {
@@ -149,7 +110,7 @@ pub(crate) fn normal_cdf(x: f64) -> f64 {
 }
 
 /// One frame's columns.
-struct Columns<'a> {
+pub(super) struct Columns<'a> {
     zones: &'a ZoneSet,
     d: GazeDistribution,
     /// Correlation of θ and φ: a column's φ is `N(μφ + ρσφu, σφ²(1 − ρ²))` (the window then
@@ -216,7 +177,7 @@ fn pseudo_angle(x: f64, y: f64) -> f64 {
 
 impl Columns<'_> {
     /// The column at the node `(u, weight)`, times the weight (0 at the ends: no column).
-    fn weighted(&self, (u, weight): (f64, f64), q: &mut Vec<[f64; 2]>, out: &mut [f64]) {
+    pub(super) fn weighted(&self, (u, weight): (f64, f64), q: &mut Vec<[f64; 2]>, out: &mut [f64]) {
         if weight == 0.0 {
             out.iter_mut().for_each(|v| *v = 0.0);
             return;
@@ -572,40 +533,6 @@ impl ZoneSet {
     }
 }
 
-/// Adaptive Simpson over all of t from [`BASE`] intervals at tolerance `tol` (the converged
-/// reference); adds the masses to `out`.
-fn simpson_all(
-    c: &Columns<'_>,
-    tol: f64,
-    k: usize,
-    (arena, q): (&mut Vec<f64>, &mut Vec<[f64; 2]>),
-    out: &mut [f64],
-) {
-    let u = nodes();
-    let n = 1usize << LEVELS;
-    let step = n / (2 * BASE);
-    // Columns at the base intervals' ends and midpoints, then each interval's Simpson sum.
-    arena.clear();
-    arena.resize((2 * BASE + 1 + BASE) * k, 0.0);
-    let (cols, wholes) = arena.split_at_mut((2 * BASE + 1) * k);
-    for (i, g) in cols.chunks_exact_mut(k).enumerate() {
-        c.weighted(u[i * step], q, g);
-    }
-    let w = 2.0 * step as f64 / n as f64;
-    for (b, whole) in wholes.chunks_exact_mut(k).enumerate() {
-        for (z, s) in whole.iter_mut().enumerate() {
-            let at = |i: usize| cols[(2 * b + i) * k + z];
-            *s = w / 6.0 * (at(0) + 4.0 * at(1) + at(2));
-        }
-    }
-    for b in 0..BASE {
-        let ks = (2 * b * step, (2 * b + 1) * step, (2 * b + 2) * step);
-        let offsets = (2 * b * k, (2 * b + 1) * k, (2 * b + 2) * k);
-        let whole = (2 * BASE + 1 + b) * k;
-        simpson(c, tol, arena, q, k, (ks, offsets, whole), out);
-    }
-}
-
 /// The kinks' positions `t = Φ(u/2)` in the θ quadrature of the Gaussian `g` (sorted, with
 /// their tangency flags): each kink (camera frame) in model angles, kept where it lies within the whitened radius [`KINK_R`] (u in σθ, the φ
 /// offset from its column's conditional mean in that column's σ), in both of its
@@ -865,79 +792,10 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
     }
 }
 
-/// One interval of [`simpson`]: its dyadic nodes (start, middle, end), the offsets of their
-/// columns in the arena, and the offset of its Simpson estimate.
-type Interval = ((usize, usize, usize), (usize, usize, usize), usize);
-
-/// Adaptive Simpson over t on an interval (its columns and Simpson estimate in `arena`, k
-/// values each); adds the interval's masses to `out`.
-#[allow(clippy::too_many_arguments)]
-fn simpson(
-    c: &Columns<'_>,
-    tol: f64,
-    arena: &mut Vec<f64>,
-    q: &mut Vec<[f64; 2]>,
-    k: usize,
-    (ks, offsets, whole): Interval,
-    out: &mut [f64],
-) {
-    let u = nodes();
-    let n = 1usize << LEVELS;
-    let m = arena.len();
-    let (kl, kr) = ((ks.0 + ks.1) / 2, (ks.1 + ks.2) / 2);
-    // Layout from m: left column, right column, left estimate, right estimate.
-    let (ol, or, sl, sr) = (m, m + k, m + 2 * k, m + 3 * k);
-    arena.resize(m + 4 * k, 0.0);
-    c.weighted(u[kl], q, &mut arena[ol..ol + k]);
-    c.weighted(u[kr], q, &mut arena[or..or + k]);
-    let half = (ks.2 - ks.0) as f64 / n as f64 / 2.0;
-    let mut err = 0.0f64;
-    // A zone present at some of the five columns and absent at others appears or ends inside
-    // the interval (a kink, or the steep onset of a boundary nearly along the columns):
-    // Richardson's estimate is unreliable there, so the interval takes a tenth of the tolerance.
-    let mut onset = false;
-    for z in 0..k {
-        let present = [offsets.0, ol, offsets.1, or, offsets.2].map(|o| arena[o + z] > ONSET);
-        onset |= present.iter().any(|&p| p) && !present.iter().all(|&p| p);
-        let left = half / 6.0 * (arena[offsets.0 + z] + 4.0 * arena[ol + z] + arena[offsets.1 + z]);
-        let right =
-            half / 6.0 * (arena[offsets.1 + z] + 4.0 * arena[or + z] + arena[offsets.2 + z]);
-        arena[sl + z] = left;
-        arena[sr + z] = right;
-        err = err.max((left + right - arena[whole + z]).abs());
-    }
-    let tol = if onset { 0.1 * tol } else { tol };
-    if err <= 15.0 * tol * 2.0 * half || kl - ks.0 < 2 {
-        for (z, o) in out.iter_mut().enumerate() {
-            let two = arena[sl + z] + arena[sr + z];
-            *o += two + (two - arena[whole + z]) / 15.0;
-        }
-    } else {
-        simpson(
-            c,
-            tol,
-            arena,
-            q,
-            k,
-            ((ks.0, kl, ks.1), (offsets.0, ol, offsets.1), sl),
-            out,
-        );
-        simpson(
-            c,
-            tol,
-            arena,
-            q,
-            k,
-            ((ks.1, kr, ks.2), (offsets.1, or, offsets.2), sr),
-            out,
-        );
-    }
-    arena.truncate(m);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::zones::converged::nodes;
     use gazemap_study::Config;
     use gazemap_study::simulator::car::Car;
     use rand::{Rng, SeedableRng};
