@@ -111,7 +111,7 @@ pub struct PredictArgs {
     #[arg(long, value_enum, default_value_t = flag_of(PredictOptions::default().region).expect("a flag"))]
     pub region: RegionArg,
     /// Statistics of the normalization: running (frames so far) or whole (the whole input).
-    #[arg(long, value_enum, default_value = "running")]
+    #[arg(long, value_enum, default_value_t = NormalizationArg::of(PredictOptions::default().normalization))]
     pub normalization: NormalizationArg,
     /// --normalization running: statistics frames with a pose per driver and phase before the
     /// statistics are used.
@@ -178,6 +178,16 @@ pub enum NormalizationArg {
     Running,
     /// Statistics of the whole input, as training and evaluation (recordings; buffers the input).
     Whole,
+}
+
+impl NormalizationArg {
+    /// The flag naming a library normalization (its warm-up has its own flag).
+    fn of(n: Normalization) -> Self {
+        match n {
+            Normalization::Running { .. } => NormalizationArg::Running,
+            Normalization::Whole => NormalizationArg::Whole,
+        }
+    }
 }
 
 /// The normalization setup of `gazemap predict`: the method, the warm-up, the calibration
