@@ -22,6 +22,7 @@ use nalgebra::{Matrix3, Matrix4};
 use crate::FormatError;
 use crate::error::Location;
 use crate::import::convention::{AngleUnit, Axes, Convention, EulerOrder, LengthUnit};
+use crate::import::mediapipe_scan::{CommonRecord, scan_common};
 use crate::import::{
     CsvRows, Fields, MissingReason, PARSE_BATCH, TrackerFrame, TrackerRow, column_index,
 };
@@ -232,14 +233,24 @@ impl LineContext<'_> {
     }
 
     fn parse(&self, text: &str) -> TrackerRow {
-        // The common line (a frame, a time, 4 rows of 4 finite numbers) parsed into types,
-        // without building a `serde_json::Value` of 20 numbers: most of a line's cost. Any
-        // other line (no face, a flat list, an error) takes the general path below, which
-        // words every message.
-        if let Ok(line) = serde_json::from_str::<FastLine>(text)
-            && line.timestamp_ms.is_none_or(f64::is_finite)
-            && line.matrix.iter().flatten().all(|x| x.is_finite())
-        {
+        // The common line (a frame, a time, 4 rows of 4 finite numbers) read by the scanner,
+        // straight from the text; with other keys, by serde into types, without building a
+        // `serde_json::Value` of 20 numbers. Any other line (no face, a flat list, an error)
+        // takes the general path below, which words every message.
+        let common = scan_common(text).or_else(|| {
+            serde_json::from_str::<FastLine>(text)
+                .ok()
+                .filter(|l| {
+                    l.timestamp_ms.is_none_or(f64::is_finite)
+                        && l.matrix.iter().flatten().all(|x| x.is_finite())
+                })
+                .map(|l| CommonRecord {
+                    frame: l.frame,
+                    timestamp_ms: l.timestamp_ms,
+                    matrix: l.matrix,
+                })
+        });
+        if let Some(line) = common {
             let m = Matrix4::from_fn(|i, j| line.matrix[i][j]);
             if let Ok((r, t)) = check_matrix(&m, false) {
                 return TrackerRow::Frame(TrackerFrame {

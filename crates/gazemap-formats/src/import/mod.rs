@@ -13,6 +13,7 @@
 pub mod convention;
 pub mod generic;
 pub mod mediapipe;
+mod mediapipe_scan;
 pub mod openface;
 
 use std::collections::HashMap;
