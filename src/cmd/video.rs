@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use gazemap_formats::{
-    CameraFile, FrameRecord, Headband, Label, LabelsFile, MeasuredPose, Phase, labelled_frames,
+    CameraFile, FrameRecord, Headband, JoinCounts, Label, LabelsFile, MeasuredPose, Phase,
     read_labels, write_bytes_atomic, write_frames, write_labels, write_text_atomic,
 };
 use gazemap_geometry::PinholeCamera;
@@ -183,31 +183,27 @@ pub(crate) fn read_join_labels(labels_path: &Path) -> anyhow::Result<LabelsFile>
     Ok(file)
 }
 
-/// `gazemap headpose --labels`: one frame per label, joined on the video frame (the records'
-/// `frame` is the video index), with the labels' driver, phase, frame, time and target. Prints
-/// what did not join.
-pub(crate) fn join_headpose_labels(records: &[FrameRecord], file: &LabelsFile) -> Vec<FrameRecord> {
-    let by_index: std::collections::HashMap<u64, MeasuredPose> = records
-        .iter()
-        .map(|r| {
-            (
-                r.frame,
-                MeasuredPose {
-                    pose: r.pose,
-                    tags_used: r.tags_used,
-                    residual: r.residual,
-                },
-            )
-        })
-        .collect();
-    let (joined, without) = labelled_frames(&file.labels, |v| by_index.get(&v).copied());
-    let unlabelled = records.len() - (file.labels.len() - without);
-    if without > 0 || unlabelled > 0 {
+/// What was measured in a head-pose record (its `frame` is the video index), for the join of
+/// `gazemap headpose --labels`.
+pub(crate) fn measured_of(r: &FrameRecord) -> MeasuredPose {
+    MeasuredPose {
+        pose: r.pose,
+        tags_used: r.tags_used,
+        residual: r.residual,
+    }
+}
+
+/// `gazemap headpose --labels`: prints what did not join.
+pub(crate) fn warn_unjoined(counts: JoinCounts) {
+    let JoinCounts {
+        unmeasured,
+        unlabelled,
+    } = counts;
+    if unmeasured > 0 || unlabelled > 0 {
         eprintln!(
-            "warning: --labels: {without} label(s) name a frame the video does not have (written missing); {unlabelled} video frame(s) have no label (not written)"
+            "warning: --labels: {unmeasured} label(s) name a frame the video does not have (written missing); {unlabelled} video frame(s) have no label (not written)"
         );
     }
-    joined
 }
 
 /// The reduced study of `demo --from-video`: 4 drivers (2 male), each marker looked at once per

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use gazemap_formats::import::ImportOptions;
-use gazemap_formats::{CameraFile, FrameRecord, FramesWriter, Headband, Phase};
+use gazemap_formats::{CameraFile, FrameRecord, FramesWriter, Headband, LabelJoin, Phase};
 use gazemap_geometry::{DriverCamera, EulerAngles};
 use gazemap_vision::{
     AprilTagDetector, DetectorParams, FrameInput, FusionMethod, FusionParams, HeadPosePipeline,
@@ -21,6 +21,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
 
 use crate::cmd::args::{PhaseArg, flag_of};
+use crate::cmd::video;
 use crate::exit::{BAD_INPUT, UsageError};
 
 /// `gazemap tags …`.
@@ -665,14 +666,15 @@ fn headpose_one(
     let started = Instant::now();
     // Every record streams into the output's temporary file as its frame comes out of the
     // pipeline (in frame order), renamed over `out` at the end; a failed run leaves no file.
-    // With --labels, a label may name any video frame: the records are kept and joined at the
-    // end (the labels file is read first, so a bad one fails before the work).
+    // With --labels (read first, so a bad file fails before the work), each label's row is
+    // written once its video frame has come out of the pipeline: streamed when the labels are in
+    // video-frame order, else joined at the end from the measured poses (`LabelJoin`).
     let labels = args
         .labels
         .as_deref()
         .map(crate::cmd::video::read_join_labels)
         .transpose()?;
-    let mut kept: Vec<FrameRecord> = Vec::new();
+    let mut join = labels.as_ref().map(|l| LabelJoin::new(&l.labels));
     let (mut frames, mut written) = (0usize, 0usize);
     let (mut unreadable, mut missing, mut notes) = (0usize, 0usize, 0usize);
     let label = if own_bar {
@@ -731,28 +733,38 @@ fn headpose_one(
                     }
                 };
                 frames += 1;
-                if labels.is_some() {
-                    kept.push(record);
-                } else if failed.is_none() {
-                    match writer.write(&record) {
-                        Ok(()) => written += 1,
-                        Err(e) => failed = Some(e),
+                let mut write = |record: &FrameRecord| {
+                    if failed.is_none() {
+                        match writer.write(record) {
+                            Ok(()) => written += 1,
+                            Err(e) => failed = Some(e),
+                        }
                     }
+                };
+                match &mut join {
+                    Some(join) => join.push(record.frame, video::measured_of(&record), |r| write(&r)),
+                    None => write(&record),
                 }
                 bar.inc(1);
                 tick(1);
             },
         )
         .context("setting up the head-pose pipeline")?;
+        if let Some(join) = join.take() {
+            let mut rest = Vec::new();
+            let counts = join.finish(|r| rest.push(r));
+            for r in &rest {
+                if failed.is_none() {
+                    match writer.write(r) {
+                        Ok(()) => written += 1,
+                        Err(e) => failed = Some(e),
+                    }
+                }
+            }
+            crate::cmd::video::warn_unjoined(counts);
+        }
         if let Some(e) = failed {
             return Err(write_error(e).into());
-        }
-        if let Some(labels) = &labels {
-            let joined = crate::cmd::video::join_headpose_labels(&kept, labels);
-            for r in &joined {
-                writer.write(r).map_err(&write_error)?;
-            }
-            written = joined.len();
         }
         writer.finish().map_err(&write_error)?;
         Ok(())

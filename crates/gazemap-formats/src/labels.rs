@@ -196,6 +196,21 @@ pub struct MeasuredPose {
     pub residual: Option<f64>,
 }
 
+/// The record of `label` with what was measured in its video frame.
+fn labelled_record(l: &Label, m: MeasuredPose) -> FrameRecord {
+    FrameRecord {
+        driver: l.driver.clone(),
+        phase: l.phase,
+        frame: l.frame,
+        time_s: l.time_s,
+        target: l.target,
+        pose: m.pose,
+        tags_used: m.tags_used,
+        residual: m.residual.filter(|_| m.pose.is_some()),
+        calibration: false,
+    }
+}
+
 /// The frames of a labelled video: one record per label, in the labels' order, with the pose
 /// measured in its `video_frame` (`measured`), or missing when that frame has none. Returns the
 /// records and the number of labels whose video frame was never measured (written as missing).
@@ -211,25 +226,179 @@ pub fn labelled_frames(
                 unmeasured += 1;
                 MeasuredPose::default()
             });
-            FrameRecord {
-                driver: l.driver.clone(),
-                phase: l.phase,
-                frame: l.frame,
-                time_s: l.time_s,
-                target: l.target,
-                pose: m.pose,
-                tags_used: m.tags_used,
-                residual: m.residual.filter(|_| m.pose.is_some()),
-                calibration: false,
-            }
+            labelled_record(l, m)
         })
         .collect();
     (records, unmeasured)
 }
 
+/// The join of [`labelled_frames`] done as the measurements arrive, in increasing video-frame
+/// order (the order of a head-pose pipeline's output): when the labels' video frames do not
+/// decrease (what `gazemap simulate --video` writes), each label's record is handed out as soon
+/// as its video frame has been measured or passed, so nothing but the labels is held; otherwise
+/// the measured poses (not the records) are kept and joined by [`LabelJoin::finish`]. Either
+/// way the records come out in the labels' order and equal [`labelled_frames`]'s.
+pub struct LabelJoin<'a> {
+    labels: &'a [Label],
+    /// The labels' video frames do not decrease: join while streaming.
+    streaming: bool,
+    /// Streaming: the first label not handed out yet.
+    next: usize,
+    /// Streaming: the last video frame pushed.
+    last: Option<u64>,
+    /// Not streaming: the video frames the labels name, and what was measured in them.
+    named: std::collections::HashSet<u64>,
+    kept: std::collections::HashMap<u64, MeasuredPose>,
+    unmeasured: usize,
+    unlabelled: usize,
+}
+
+/// What a finished [`LabelJoin`] did not join.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JoinCounts {
+    /// Labels whose video frame was never measured (written as missing).
+    pub unmeasured: usize,
+    /// Measured video frames no label names (not written).
+    pub unlabelled: usize,
+}
+
+impl<'a> LabelJoin<'a> {
+    /// A join onto `labels`.
+    pub fn new(labels: &'a [Label]) -> Self {
+        let streaming = labels
+            .windows(2)
+            .all(|w| w[0].video_frame <= w[1].video_frame);
+        let named = if streaming {
+            Default::default()
+        } else {
+            labels.iter().map(|l| l.video_frame).collect()
+        };
+        Self {
+            labels,
+            streaming,
+            named,
+            next: 0,
+            last: None,
+            kept: std::collections::HashMap::new(),
+            unmeasured: 0,
+            unlabelled: 0,
+        }
+    }
+
+    /// What was measured in `video_frame`; `emit` receives the records this completes. Frames
+    /// must come in increasing order; a frame not after the previous one (or a second
+    /// measurement of one) is counted as unlabelled and not used.
+    pub fn push(&mut self, video_frame: u64, m: MeasuredPose, mut emit: impl FnMut(FrameRecord)) {
+        if self.last.is_some_and(|last| video_frame <= last) {
+            self.unlabelled += 1;
+            return;
+        }
+        self.last = Some(video_frame);
+        if !self.streaming {
+            if self.named.contains(&video_frame) {
+                self.kept.insert(video_frame, m);
+            } else {
+                self.unlabelled += 1;
+            }
+            return;
+        }
+        while let Some(l) = self.labels.get(self.next)
+            && l.video_frame < video_frame
+        {
+            self.unmeasured += 1;
+            emit(labelled_record(l, MeasuredPose::default()));
+            self.next += 1;
+        }
+        let mut named = false;
+        while let Some(l) = self.labels.get(self.next)
+            && l.video_frame == video_frame
+        {
+            named = true;
+            emit(labelled_record(l, m));
+            self.next += 1;
+        }
+        if !named {
+            self.unlabelled += 1;
+        }
+    }
+
+    /// Hands out the remaining records (every record when not streaming) and the counts.
+    pub fn finish(mut self, mut emit: impl FnMut(FrameRecord)) -> JoinCounts {
+        let rest = &self.labels[self.next..];
+        for l in rest {
+            let m = if self.streaming {
+                None
+            } else {
+                self.kept.get(&l.video_frame).copied()
+            };
+            if m.is_none() {
+                self.unmeasured += 1;
+            }
+            emit(labelled_record(l, m.unwrap_or_default()));
+        }
+        self.next = self.labels.len();
+        JoinCounts {
+            unmeasured: self.unmeasured,
+            unlabelled: self.unlabelled,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The streaming join gives [`labelled_frames`]'s records and counts, labels sorted
+    /// (streamed) or not (kept), with gaps, repeated labels and frames no label names.
+    #[test]
+    fn the_streaming_join_equals_the_whole_join() {
+        let label = |video_frame: u64, frame: u64| Label {
+            video_frame,
+            driver: "d01".into(),
+            phase: Phase::Driving,
+            frame,
+            time_s: frame as f64 / 30.0,
+            target: Some((frame % 21 + 1) as u32),
+        };
+        let measured = |v: u64| MeasuredPose {
+            pose: (v % 4 != 1)
+                .then(|| HeadPose::from_array([v as f64, 2.0, 600.0, 0.01 * v as f64, 0.2, -0.1])),
+            tags_used: (v % 5) as u32,
+            residual: Some(0.1 * v as f64),
+        };
+        // Video frames 0..12 measured except 5; labels name 0..15 (13–15 beyond the video).
+        let video: Vec<u64> = (0..12).filter(|&v| v != 5).collect();
+        let sorted: Vec<Label> = [0, 1, 1, 2, 4, 5, 7, 8, 8, 11, 13, 15]
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| label(v, k as u64))
+            .collect();
+        let mut shuffled = sorted.clone();
+        shuffled.swap(1, 6);
+        shuffled.swap(3, 10);
+        for labels in [&sorted, &shuffled] {
+            let (expected, unmeasured) =
+                labelled_frames(labels, |v| video.contains(&v).then(|| measured(v)));
+            let mut join = LabelJoin::new(labels);
+            let mut got = Vec::new();
+            for &v in &video {
+                join.push(v, measured(v), |r| got.push(r));
+            }
+            // A frame out of order is refused, not joined.
+            join.push(3, measured(3), |r| got.push(r));
+            let counts = join.finish(|r| got.push(r));
+            assert_eq!(got, expected);
+            // Unlabelled: video frames 3, 6, 9 and 10, and the repeated 3.
+            assert_eq!(
+                counts,
+                JoinCounts {
+                    unmeasured,
+                    unlabelled: 5
+                }
+            );
+            assert_eq!(unmeasured, 3, "frames 5, 13 and 15");
+        }
+    }
 
     #[test]
     fn labels_round_trip_and_bad_rows_are_reported() {

@@ -61,8 +61,8 @@ pub use frames::{
 pub use headband::{HEADBAND_SCHEMA, Headband};
 pub use json::{create_output_dir, open_input, read_bytes, read_text};
 pub use labels::{
-    LABEL_COLUMNS, Label, LabelsFile, MeasuredPose, labelled_frames, read_labels, read_labels_from,
-    write_labels,
+    JoinCounts, LABEL_COLUMNS, Label, LabelJoin, LabelsFile, MeasuredPose, labelled_frames,
+    read_labels, read_labels_from, write_labels,
 };
 pub use markers::{MARKERS_SCHEMA, Marker, MarkerGroup, MarkerSet, TableGroup};
 pub use table::{NumericTable, numeric_columns_from_reader, read_numeric_columns};
