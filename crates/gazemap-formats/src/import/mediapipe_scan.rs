@@ -5,7 +5,8 @@
 //!
 //! It accepts only what JSON (RFC 8259) accepts for that record and gives exactly the numbers
 //! serde_json gives (both parse correctly rounded: the workspace enables serde_json's
-//! `float_roundtrip`, and the scanner hands each number's text to `str::parse::<f64>`). Anything
+//! `float_roundtrip`; the scanner reads the digits in one pass and takes Clinger's exact fast
+//! path where it applies, `str::parse::<f64>` elsewhere), about twice as fast. Anything
 //! else — another key, an escape in a key, a duplicate key, a flat matrix, a non-finite or
 //! out-of-range number, a syntax error, trailing text — returns `None`, and the caller parses
 //! the line by the typed and then the general serde path, which words every message. A test
@@ -142,34 +143,91 @@ impl Scanner<'_> {
         self.text[start..self.at].parse().ok()
     }
 
-    /// A finite JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`.
+    /// A finite JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`, in one pass.
+    /// Its value is the decimal w·10^e with the digits w accumulated on the way; where w < 2⁵³
+    /// and |e| ≤ 22 both are exact doubles and one multiplication or division rounds correctly
+    /// (Clinger's fast path, as serde_json and the standard library take it); any other
+    /// number goes to `str::parse`, correctly rounded too.
     fn number(&mut self) -> Option<f64> {
+        const POW10: [f64; 23] = [
+            1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+            1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+        ];
         self.skip_ws();
         let start = self.at;
-        if self.bytes.get(self.at) == Some(&b'-') {
+        let negative = self.bytes.get(self.at) == Some(&b'-');
+        if negative {
             self.at += 1;
         }
+        // w, its digit count (leading zeros of the fraction included: harmless, w stays small).
+        let (mut w, mut digits, mut frac) = (0u64, 0u32, 0i32);
         let int_start = self.at;
-        let int_digits = self.digits();
+        while let Some(&b) = self.bytes.get(self.at)
+            && b.is_ascii_digit()
+        {
+            w = w.wrapping_mul(10).wrapping_add(u64::from(b - b'0'));
+            digits += 1;
+            self.at += 1;
+        }
+        let int_digits = self.at - int_start;
         if int_digits == 0 || (int_digits > 1 && self.bytes[int_start] == b'0') {
             return None;
         }
         if self.bytes.get(self.at) == Some(&b'.') {
             self.at += 1;
-            if self.digits() == 0 {
-                return None;
-            }
-        }
-        if let Some(b'e' | b'E') = self.bytes.get(self.at) {
-            self.at += 1;
-            if let Some(b'+' | b'-') = self.bytes.get(self.at) {
+            let frac_start = self.at;
+            while let Some(&b) = self.bytes.get(self.at)
+                && b.is_ascii_digit()
+            {
+                w = w.wrapping_mul(10).wrapping_add(u64::from(b - b'0'));
+                digits += 1;
                 self.at += 1;
             }
-            if self.digits() == 0 {
+            if self.at == frac_start {
                 return None;
             }
+            frac = (self.at - frac_start) as i32;
         }
-        let x: f64 = self.text[start..self.at].parse().ok()?;
+        let mut exp = 0i32;
+        if let Some(b'e' | b'E') = self.bytes.get(self.at) {
+            self.at += 1;
+            let minus = match self.bytes.get(self.at) {
+                Some(b'-') => {
+                    self.at += 1;
+                    true
+                }
+                Some(b'+') => {
+                    self.at += 1;
+                    false
+                }
+                _ => false,
+            };
+            let exp_start = self.at;
+            while let Some(&b) = self.bytes.get(self.at)
+                && b.is_ascii_digit()
+            {
+                exp = exp.saturating_mul(10).saturating_add(i32::from(b - b'0'));
+                self.at += 1;
+            }
+            if self.at == exp_start {
+                return None;
+            }
+            if minus {
+                exp = -exp;
+            }
+        }
+        let e = exp.saturating_sub(frac);
+        let x = if digits <= 19 && w < (1 << 53) && (-22..=22).contains(&e) {
+            let m = w as f64;
+            let v = if e >= 0 {
+                m * POW10[e as usize]
+            } else {
+                m / POW10[(-e) as usize]
+            };
+            if negative { -v } else { v }
+        } else {
+            self.text[start..self.at].parse().ok()?
+        };
         x.is_finite().then_some(x)
     }
 
