@@ -35,6 +35,7 @@ use rayon::prelude::*;
 
 use crate::AttentionError;
 
+mod column;
 mod columns;
 mod converged;
 mod kinks;

@@ -34,6 +34,7 @@ use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
+use super::column::{ColumnScratch, Columns, atan2_fast};
 use super::converged::{CONVERGED, simpson_all};
 use super::kinks::{CellGeometry, Kink};
 use super::quadrature::GridWorkspace;
@@ -64,7 +65,7 @@ pub struct MassWorkspace {
     exhaustive: bool,
     units: Vec<Vector3<f64>>,
     model: Vec<Vector3<f64>>,
-    q: Vec<[f64; 2]>,
+    scratch: ColumnScratch,
     arena: Vec<f64>,
     grid: Option<Box<GridWorkspace>>,
     /// The θ quadrature: adaptive Simpson at [`CONVERGED`] (the tests' reference) instead of
@@ -90,6 +91,12 @@ impl MassWorkspace {
     pub fn counters(&self) -> (usize, usize, usize) {
         (self.columns, self.kink_updates, self.breaks_total)
     }
+
+    /// The columns' chains since the workspace was made: found by gift wrapping, and replayed
+    /// from the column before (module `zones::column`).
+    pub fn chain_counters(&self) -> (usize, usize) {
+        (self.scratch.walks, self.scratch.replays)
+    }
 }
 
 /// The standard normal CDF, absolute error below 1e-7: `Φ(x) = (1 + erf(x/√2))/2` with
@@ -106,215 +113,6 @@ pub(crate) fn normal_cdf(x: f64) -> f64 {
         0.5 * (1.0 + erf)
     } else {
         0.5 * (1.0 - erf)
-    }
-}
-
-/// One frame's columns.
-pub(super) struct Columns<'a> {
-    zones: &'a ZoneSet,
-    d: GazeDistribution,
-    /// Correlation of θ and φ: a column's φ is `N(μφ + ρσφu, σφ²(1 − ρ²))` (the window then
-    /// moves with the column).
-    rho: f64,
-    /// Marker vectors in model space.
-    model: &'a [Vector3<f64>],
-    /// σ of the Eq. 1 scaling, if any.
-    scale: Option<Vector3<f64>>,
-    /// The zone of directions beyond every cut-off.
-    beyond: usize,
-    /// (sin, cos) of φ at the window's start and end.
-    window: ((f64, f64), (f64, f64)),
-    /// Half-width of the window in (conditional) σφ.
-    half: f64,
-}
-
-/// The running sum of one column: the zone since the last boundary and Φ there.
-struct Walk<'o> {
-    zone: usize,
-    cdf: f64,
-    out: &'o mut [f64],
-    /// φ at the window's start, μφ, σφ.
-    phi_start: f64,
-    mean: f64,
-    sd: f64,
-    /// √D11, √D22 (f = D^{1/2} e).
-    k: (f64, f64),
-}
-
-impl Walk<'_> {
-    /// The zone changes to `z` at the direction `f` (f-space, any length).
-    fn cross(&mut self, z: usize, f: [f64; 2]) {
-        if self.zone == usize::MAX {
-            // The window's start: the mass before it goes to the first zone.
-            self.zone = z;
-        } else if z != self.zone {
-            // φ of e ∝ D^{−1/2} f, unwrapped into the window (narrower than 2π).
-            let a = (f[1] / self.k.1).atan2(f[0] / self.k.0);
-            let phi = a + 2.0 * PI * ((self.phi_start - 1e-9 - a) / (2.0 * PI)).ceil();
-            let c = normal_cdf((phi - self.mean) / self.sd);
-            self.out[self.zone] += c - self.cdf;
-            self.cdf = c;
-            self.zone = z;
-        }
-    }
-}
-
-/// A pseudo-angle of `(x, y)` in `[0, 4)`: increasing with the angle `atan2(y, x)` taken in
-/// `[0, 2π)` (0 for the zero vector).
-fn pseudo_angle(x: f64, y: f64) -> f64 {
-    let s = x.abs() + y.abs();
-    if s == 0.0 {
-        return 0.0;
-    }
-    if y >= 0.0 {
-        if x >= 0.0 { y / s } else { 1.0 - x / s }
-    } else if x < 0.0 {
-        2.0 - y / s
-    } else {
-        3.0 + x / s
-    }
-}
-
-impl Columns<'_> {
-    /// The column at the node `(u, weight)`, times the weight (0 at the ends: no column).
-    pub(super) fn weighted(&self, (u, weight): (f64, f64), q: &mut Vec<[f64; 2]>, out: &mut [f64]) {
-        if weight == 0.0 {
-            out.iter_mut().for_each(|v| *v = 0.0);
-            return;
-        }
-        self.column(u, q, out);
-        out.iter_mut().for_each(|v| *v *= weight);
-    }
-
-    /// The column at `θ = μθ + σθ u`: `out[z]` its share of zone `z` (summing to 1).
-    fn column(&self, u: f64, q: &mut Vec<[f64; 2]>, out: &mut [f64]) {
-        out.iter_mut().for_each(|v| *v = 0.0);
-        let d = &self.d;
-        let (st, ct) = (d.theta + d.sd_theta * u).sin_cos();
-        // √D11, √D22.
-        let (k1, k2) = match self.scale {
-            None => (1.0, 1.0),
-            Some(s) => ((s.x * s.x * st * st + s.z * s.z * ct * ct).sqrt(), s.y),
-        };
-        let (r1, r2) = (1.0 / k1, 1.0 / k2);
-        q.clear();
-        q.extend(
-            self.model
-                .iter()
-                .map(|w| [(-st * w.x - ct * w.z) * r1, w.y * r2]),
-        );
-        // φ given θ, and the window around it.
-        let (mean, sd) = if self.rho == 0.0 {
-            (d.phi, d.sd_phi)
-        } else {
-            (
-                d.phi + self.rho * d.sd_phi * u,
-                d.sd_phi * (1.0 - self.rho * self.rho).sqrt(),
-            )
-        };
-        let window = if self.rho == 0.0 {
-            self.window
-        } else {
-            (
-                (mean - self.half * sd).sin_cos(),
-                (mean + self.half * sd).sin_cos(),
-            )
-        };
-        // The window's ends in f-space, and pseudo-angles counted from its start.
-        let ((ss, cs), (se, ce)) = window;
-        let fs = [k1 * cs, k2 * ss];
-        let fe = [k1 * ce, k2 * se];
-        let rel =
-            |v: [f64; 2]| pseudo_angle(v[0] * fs[0] + v[1] * fs[1], fs[0] * v[1] - fs[1] * v[0]);
-        let p_end = rel(fe);
-        // The support of q in the direction of the window's start.
-        let mut i = 0;
-        let mut best = f64::NEG_INFINITY;
-        for (k, p) in q.iter().enumerate() {
-            let c = fs[0] * p[0] + fs[1] * p[1];
-            if c > best {
-                best = c;
-                i = k;
-            }
-        }
-        let zones = self.zones;
-        let mut walk = Walk {
-            zone: usize::MAX,
-            cdf: 0.0,
-            out,
-            phi_start: mean - self.half * sd,
-            mean,
-            sd,
-            k: (k1, k2),
-        };
-        let (mut p_at, mut f_at) = (0.0, fs);
-        let c0 = zones.cutoff_cos;
-        for _ in 0..=2 * q.len() + 2 {
-            // The next hull vertex counter-clockwise (every other point left of i → j; of
-            // collinear ones the farther).
-            let qi = q[i];
-            let (mut j, mut c) = (usize::MAX, [0.0, 0.0]);
-            for (k, qk) in q.iter().enumerate() {
-                let v = [qk[0] - qi[0], qk[1] - qi[1]];
-                let cross = c[0] * v[1] - c[1] * v[0];
-                // (Against the zero vector of no candidate yet every cross product is 0: the
-                // first point unlike q_i is taken by the length test.)
-                if (cross < 0.0
-                    || (cross == 0.0 && v[0] * v[0] + v[1] * v[1] > c[0] * c[0] + c[1] * c[1]))
-                    && k != i
-                {
-                    j = k;
-                    c = v;
-                }
-            }
-            let next = (j != usize::MAX).then_some((j, c));
-            // The tie with it: f along the outward normal (v_y, −v_x) of the edge; a tie
-            // "before" the current position lies a turn later, beyond the window.
-            let tie = next.and_then(|(j, v)| {
-                let n = [v[1], -v[0]];
-                let p = rel(n);
-                (p >= p_at && p < p_end).then_some((j, p, n))
-            });
-            let p_to = tie.map_or(p_end, |(_, p, _)| p);
-            // Marker i's cut-off arc within [p_at, p_to].
-            let zone = zones.marker_zone[i];
-            let r = (qi[0] * qi[0] + qi[1] * qi[1]).sqrt();
-            if c0 <= -r {
-                walk.cross(zone, f_at);
-            } else if c0 >= r {
-                walk.cross(self.beyond, f_at);
-            } else {
-                let (cb, sb) = (c0 / r, (1.0 - (c0 / r) * (c0 / r)).max(0.0).sqrt());
-                let (hx, hy) = (qi[0] / r, qi[1] / r);
-                let enter = [hx * cb + hy * sb, -hx * sb + hy * cb];
-                let leave = [hx * cb - hy * sb, hx * sb + hy * cb];
-                let (pl, ph) = (rel(enter), rel(leave));
-                let inside = if pl <= ph {
-                    pl <= p_at && p_at <= ph
-                } else {
-                    p_at <= ph || p_at >= pl
-                };
-                walk.cross(if inside { zone } else { self.beyond }, f_at);
-                let mut events = [(pl, zone, enter), (ph, self.beyond, leave)];
-                if ph < pl {
-                    events.swap(0, 1);
-                }
-                for (p, z, f) in events {
-                    if p > p_at && p < p_to {
-                        walk.cross(z, f);
-                    }
-                }
-            }
-            match tie {
-                Some((j, p, n)) => {
-                    p_at = p;
-                    f_at = n;
-                    i = j;
-                }
-                None => break,
-            }
-        }
-        walk.out[walk.zone] += 1.0 - walk.cdf;
     }
 }
 
@@ -419,7 +217,7 @@ impl ZoneSet {
         };
         let k = self.len();
         if work.converged {
-            simpson_all(&c, CONVERGED, k, (&mut work.arena, &mut work.q), out);
+            simpson_all(&c, CONVERGED, k, (&mut work.arena, &mut work.scratch), out);
         } else {
             // The kinks depend on the head position (and the frame's map, for the tangencies):
             // kept for a frame of the same head position and map. (Kept across a head movement
@@ -442,20 +240,20 @@ impl ZoneSet {
                 work.kink_updates += 1;
             }
             breaks_of(g, frame, &work.kinks, &mut work.breaks);
-            // The columns at the breaks (t = 0 and 1 carry no weight), then the pieces.
+            // The pieces in order, each computing the column at its right end (a break) after
+            // its interior ones, so that consecutive columns share their chain (t = 0 and 1
+            // carry no weight: zero columns).
             let nb = work.breaks.len();
             let arena = &mut work.arena;
             arena.clear();
             arena.resize((nb + 2) * k, 0.0);
-            for (i, &(b, _)) in work.breaks.iter().enumerate() {
-                let u = 2.0 * inverse_normal_cdf(b);
-                c.column(u, &mut work.q, &mut arena[(i + 1) * k..(i + 2) * k]);
-            }
+            work.scratch.forget();
             work.columns += nb;
             work.breaks_total += nb;
             let mut prev = (0.0, false);
             for i in 0..=nb {
                 let (b, tangent) = work.breaks.get(i).copied().unwrap_or((1.0, false));
+                let right = (i < nb).then(|| 2.0 * inverse_normal_cdf(b));
                 if b > prev.0 {
                     let p = Piece {
                         a: prev.0,
@@ -466,13 +264,15 @@ impl ZoneSet {
                         &c,
                         &p,
                         (0.0, 1.0),
-                        (i * k, (i + 1) * k),
+                        (i * k, (i + 1) * k, right),
                         0,
-                        &mut work.q,
+                        &mut work.scratch,
                         arena,
                         k,
                         out,
                     );
+                } else if let Some(u) = right {
+                    c.column_replayed(u, &mut work.scratch, &mut arena[(i + 1) * k..(i + 2) * k]);
                 }
                 prev = (b, tangent);
             }
@@ -562,16 +362,13 @@ fn breaks_of(g: &AngleGaussian, frame: &TargetFrame, kinks: &[Kink], out: &mut V
         if m.dot(&mean) < near * m.norm() {
             continue;
         }
-        let theta = (-m.x).atan2(-m.z);
-        let phi = m.y.atan2(m.x.hypot(m.z));
+        // (Within 1e-9 rad: a kink only places a break.)
+        let theta = atan2_fast(-m.x, -m.z);
+        let phi = atan2_fast(m.y, (m.x * m.x + m.z * m.z).sqrt());
         let other = if phi >= 0.0 { PI - phi } else { -PI - phi };
         for (t, f) in [(theta, phi), (theta + PI, other)] {
-            let mut dt = (t - d.theta) % (2.0 * PI);
-            if dt > PI {
-                dt -= 2.0 * PI;
-            } else if dt < -PI {
-                dt += 2.0 * PI;
-            }
+            let dt = t - d.theta;
+            let dt = dt - 2.0 * PI * (dt / (2.0 * PI)).round();
             let u = dt / d.sd_theta;
             let mean = d.phi + g.rho * d.sd_phi * u;
             let z = (f - mean) / sd_cond;
@@ -641,20 +438,21 @@ impl Piece {
     }
 }
 
-/// The column (unweighted) at s of a piece into `out`; zeros where its weight is 0. Returns the
-/// weight.
-fn column_at(c: &Columns<'_>, p: &Piece, s: f64, q: &mut Vec<[f64; 2]>, out: &mut [f64]) -> f64 {
+/// The column (unweighted) at s of a piece into `out` (its chain replayed where it can be);
+/// zeros where its weight is 0. Returns the weight.
+fn column_at(c: &Columns<'_>, p: &Piece, s: f64, q: &mut ColumnScratch, out: &mut [f64]) -> f64 {
     let (u, g) = p.at(s);
     if g == 0.0 {
         out.iter_mut().for_each(|v| *v = 0.0);
     } else {
-        c.column(u, q, out);
+        c.column_replayed(u, q, out);
     }
     g
 }
 
 /// Adaptive five-point Gauss–Lobatto on `[s0, s1]` of a piece, whose end columns (unweighted)
-/// are at `ends` in `arena` (k values each): the interval is accepted when the difference to
+/// are at `ends` in `arena` (k values each; the right one is computed here, after the
+/// interior ones, when `ends.2` gives its u): the interval is accepted when the difference to
 /// Simpson's rule on its ends and middle (an estimate of Simpson's error, far above
 /// Lobatto's own on a smooth piece) is below [`PIECE_TOL`] times its t-width in every zone,
 /// else halved (sharing the middle column). Adds the masses to `out`; returns the columns taken.
@@ -663,9 +461,9 @@ fn lobatto(
     c: &Columns<'_>,
     p: &Piece,
     (s0, s1): (f64, f64),
-    ends: (usize, usize),
+    ends: (usize, usize, Option<f64>),
     depth: u32,
-    q: &mut Vec<[f64; 2]>,
+    q: &mut ColumnScratch,
     arena: &mut Vec<f64>,
     k: usize,
     out: &mut [f64],
@@ -679,6 +477,9 @@ fn lobatto(
         arena.resize(m + k, 0.0);
         let (g0, g1) = (p.at(s0).1, p.at(s1).1);
         let gm = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m..m + k]);
+        if let Some(u) = ends.2 {
+            c.column_replayed(u, q, &mut arena[ends.1..ends.1 + k]);
+        }
         for (z, o) in out.iter_mut().enumerate() {
             *o += h / 6.0
                 * (g0 * arena[ends.0 + z] + 4.0 * gm * arena[m + z] + g1 * arena[ends.1 + z]);
@@ -690,6 +491,9 @@ fn lobatto(
     let mut g = [p.at(s0).1, 0.0, 0.0, 0.0, p.at(s1).1];
     for (i, x) in LOBATTO_X.iter().enumerate() {
         g[i + 1] = column_at(c, p, s0 + h * x, q, &mut arena[m + i * k..m + (i + 1) * k]);
+    }
+    if let Some(u) = ends.2 {
+        c.column_replayed(u, q, &mut arena[ends.1..ends.1 + k]);
     }
     let width = p.w * (p.x(s1).0 - p.x(s0).0);
     let offsets = [ends.0, m, m + k, m + 2 * k, ends.1];
@@ -712,7 +516,7 @@ fn lobatto(
             c,
             p,
             (s0, mid),
-            (ends.0, m + k),
+            (ends.0, m + k, None),
             depth + 1,
             q,
             arena,
@@ -723,7 +527,7 @@ fn lobatto(
             c,
             p,
             (mid, s1),
-            (m + k, ends.1),
+            (m + k, ends.1, None),
             depth + 1,
             q,
             arena,
@@ -911,6 +715,114 @@ mod tests {
         }
         eprintln!("largest difference pieces − converged: {worst:.2e}");
         assert!(worst > 0.0, "the methods are distinct");
+    }
+
+    #[test]
+    fn a_replayed_chain_gives_the_walks_masses() {
+        // The pieces with each column's chain replayed from the column before (and verified)
+        // equal the pieces with gift wrapping in every column, to rounding: on the study's car
+        // (random Gaussians, head positions and the three kinds of frame, as above), and on a
+        // degenerate car, a square lattice of markers of alternating groups (four markers on
+        // one circle at every cell's centre: Voronoi vertices of four cells) seen from a head
+        // level with its middle row (those markers' q on one line), with means on the
+        // lattice's vertices, edges and rows.
+        let study = Car::new(&Config::default().car).unwrap().markers().clone();
+        let groups = [
+            gazemap_formats::MarkerGroup::Windshield,
+            gazemap_formats::MarkerGroup::Mirror,
+            gazemap_formats::MarkerGroup::Radio,
+        ];
+        let mut id = 0;
+        let lattice = gazemap_formats::MarkerSet::new(
+            (0..5)
+                .flat_map(|r| (0..5).map(move |c| (r, c)))
+                .map(|(r, c)| {
+                    id += 1;
+                    gazemap_formats::Marker {
+                        id,
+                        name: format!("m{id}"),
+                        group: groups[(r + c) % 3],
+                        position_m: Point3::new(-0.4 + 0.2 * c as f64, -0.4 + 0.2 * r as f64, 1.0),
+                        sigma_m: None,
+                        table_group: None,
+                    }
+                })
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let (mut replays, mut cases) = (0, 0);
+        for (set, degenerate) in [(&study, false), (&lattice, true)] {
+            let zones = ZoneSet::from_markers(set).unwrap();
+            let ids: Vec<u32> = set.iter().map(|m| m.id).collect();
+            let mut work = MassWorkspace::default();
+            let mut walked = MassWorkspace::default();
+            walked.scratch.no_replay = true;
+            let (mut a, mut b) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+            for case in 0..40 {
+                let head = if degenerate {
+                    Point3::origin()
+                } else {
+                    Point3::new(
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(0.0..0.1),
+                        rng.random_range(0.65..0.85),
+                    )
+                };
+                let frame = match case % 3 {
+                    0 => TargetFrame::Camera,
+                    1 => TargetFrame::Rotated(nalgebra::Rotation3::from_euler_angles(
+                        0.05, -0.1, 0.02,
+                    )),
+                    _ => TargetFrame::Scaled(Vector3::new(0.45, 0.2, 0.25)),
+                };
+                let model = |dir: Vector3<f64>| {
+                    let m = match &frame {
+                        TargetFrame::Camera => dir,
+                        TargetFrame::Rotated(r) => r.inverse() * dir,
+                        TargetFrame::Scaled(s) => dir.component_div(s).normalize(),
+                    };
+                    ((-m.x).atan2(-m.z), m.y.asin())
+                };
+                let (theta, phi) = if degenerate && case % 2 == 0 {
+                    // A lattice vertex, cell centre or edge midpoint (in the camera frame).
+                    let x = -0.4 + 0.1 * rng.random_range(0..9) as f64;
+                    let y = -0.4 + 0.1 * rng.random_range(0..9) as f64;
+                    model(Vector3::new(x, y, 1.0).normalize())
+                } else {
+                    let id = ids[rng.random_range(0..ids.len())];
+                    let (t, p) = model((set.get(id).unwrap().position_m - head).normalize());
+                    (
+                        t + rng.random_range(-15f64..15.0).to_radians(),
+                        p + rng.random_range(-15f64..15.0).to_radians(),
+                    )
+                };
+                let g = AngleGaussian {
+                    dist: GazeDistribution {
+                        theta,
+                        phi,
+                        sd_theta: rng.random_range(2f64..12.0).to_radians(),
+                        sd_phi: rng.random_range(2f64..12.0).to_radians(),
+                    },
+                    rho: if case % 4 == 1 {
+                        rng.random_range(-0.6..0.6)
+                    } else {
+                        0.0
+                    },
+                };
+                zones.masses_of(&g, &frame, &head, &mut work, &mut a);
+                zones.masses_of(&g, &frame, &head, &mut walked, &mut b);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-12, "{g:?} {frame:?}: {a:?} vs {b:?}");
+                }
+                cases += 1;
+            }
+            let (walks, replayed) = work.chain_counters();
+            assert_eq!(walked.chain_counters().1, 0);
+            assert!(replayed > walks, "{walks} walks, {replayed} replays");
+            replays += replayed;
+        }
+        assert!(cases == 80 && replays > 0);
     }
 
     #[test]

@@ -6,7 +6,8 @@
 
 use std::sync::OnceLock;
 
-use super::columns::{Columns, normal_cdf};
+use super::column::{ColumnScratch, Columns};
+use super::columns::normal_cdf;
 
 /// Levels of the dyadic nodes in t (`k / 2^LEVELS`).
 pub(super) const LEVELS: u32 = 12;
@@ -53,7 +54,7 @@ pub(super) fn simpson_all(
     c: &Columns<'_>,
     tol: f64,
     k: usize,
-    (arena, q): (&mut Vec<f64>, &mut Vec<[f64; 2]>),
+    (arena, q): (&mut Vec<f64>, &mut ColumnScratch),
     out: &mut [f64],
 ) {
     let u = nodes();
@@ -92,7 +93,7 @@ fn simpson(
     c: &Columns<'_>,
     tol: f64,
     arena: &mut Vec<f64>,
-    q: &mut Vec<[f64; 2]>,
+    q: &mut ColumnScratch,
     k: usize,
     (ks, offsets, whole): Interval,
     out: &mut [f64],
