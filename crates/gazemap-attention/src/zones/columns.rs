@@ -250,31 +250,49 @@ impl ZoneSet {
             work.scratch.forget();
             work.columns += nb;
             work.breaks_total += nb;
-            let mut prev = (0.0, false);
+            // Each break's u, mass coordinate Φ(u) and density dp/dt (t = 0 and 1: none).
+            let ends = |t: f64| {
+                if t <= 0.0 || t >= 1.0 {
+                    return (0.0, if t <= 0.0 { 0.0 } else { 1.0 }, 0.0);
+                }
+                let u = 2.0 * inverse_normal_cdf(t);
+                (u, normal_cdf(u), 2.0 * (-0.375 * u * u).exp())
+            };
+            let mut prev = (0.0, false, ends(0.0));
             for i in 0..=nb {
                 let (b, tangent) = work.breaks.get(i).copied().unwrap_or((1.0, false));
-                let right = (i < nb).then(|| 2.0 * inverse_normal_cdf(b));
+                let here = ends(b);
                 if b > prev.0 {
                     let p = Piece {
                         a: prev.0,
                         w: b - prev.0,
                         ends: (prev.1, tangent),
                     };
+                    let end = |at: usize, s: f64, (u, mass, density): (f64, f64, f64)| End {
+                        at,
+                        u,
+                        mass,
+                        weight: density * p.w * p.x(s).1,
+                    };
                     work.columns += lobatto(
                         &c,
                         &p,
                         (0.0, 1.0),
-                        (i * k, (i + 1) * k, right),
+                        (end(i * k, 0.0, prev.2), end((i + 1) * k, 1.0, here), i < nb),
                         0,
                         &mut work.scratch,
                         arena,
                         k,
                         out,
                     );
-                } else if let Some(u) = right {
-                    c.column_replayed(u, &mut work.scratch, &mut arena[(i + 1) * k..(i + 2) * k]);
+                } else if i < nb {
+                    c.column_replayed(
+                        here.0,
+                        &mut work.scratch,
+                        &mut arena[(i + 1) * k..(i + 2) * k],
+                    );
                 }
-                prev = (b, tangent);
+                prev = (b, tangent, here);
             }
         }
         // Richardson's correction can leave a zone a rounding below zero.
@@ -439,29 +457,45 @@ impl Piece {
 }
 
 /// The column (unweighted) at s of a piece into `out` (its chain replayed where it can be);
-/// zeros where its weight is 0. Returns the weight.
-fn column_at(c: &Columns<'_>, p: &Piece, s: f64, q: &mut ColumnScratch, out: &mut [f64]) -> f64 {
+/// zeros where its weight is 0. Returns its u and weight.
+fn column_at(
+    c: &Columns<'_>,
+    p: &Piece,
+    s: f64,
+    q: &mut ColumnScratch,
+    out: &mut [f64],
+) -> (f64, f64) {
     let (u, g) = p.at(s);
     if g == 0.0 {
         out.iter_mut().for_each(|v| *v = 0.0);
     } else {
         c.column_replayed(u, q, out);
     }
-    g
+    (u, g)
+}
+
+/// One end of an interval of [`lobatto`]: the offset of its (unweighted) column in the arena,
+/// its u, its mass coordinate Φ(u) and its weight in s.
+#[derive(Debug, Clone, Copy)]
+struct End {
+    at: usize,
+    u: f64,
+    mass: f64,
+    weight: f64,
 }
 
 /// Adaptive five-point Gauss–Lobatto on `[s0, s1]` of a piece, whose end columns (unweighted)
-/// are at `ends` in `arena` (k values each; the right one is computed here, after the
-/// interior ones, when `ends.2` gives its u): the interval is accepted when the difference to
-/// Simpson's rule on its ends and middle (an estimate of Simpson's error, far above
-/// Lobatto's own on a smooth piece) is below [`PIECE_TOL`] times its t-width in every zone,
-/// else halved (sharing the middle column). Adds the masses to `out`; returns the columns taken.
+/// are in `arena` (k values each; the right one is computed here, after the interior ones,
+/// when `ends.2` says so): the interval is accepted when the difference to Simpson's rule on
+/// its ends and middle (an estimate of Simpson's error, far above Lobatto's own on a smooth
+/// piece) is below [`PIECE_TOL`] times its t-width in every zone, else halved (sharing the
+/// middle column). Adds the masses to `out`; returns the columns taken.
 #[allow(clippy::too_many_arguments)]
 fn lobatto(
     c: &Columns<'_>,
     p: &Piece,
     (s0, s1): (f64, f64),
-    ends: (usize, usize, Option<f64>),
+    (e0, e1, pending): (End, End, bool),
     depth: u32,
     q: &mut ColumnScratch,
     arena: &mut Vec<f64>,
@@ -470,33 +504,37 @@ fn lobatto(
 ) -> usize {
     let m = arena.len();
     let h = s1 - s0;
-    let (t0, t1) = (p.a + p.w * p.x(s0).0, p.a + p.w * p.x(s1).0);
-    let mass = normal_cdf(2.0 * inverse_normal_cdf(t1)) - normal_cdf(2.0 * inverse_normal_cdf(t0));
-    if mass < SMALL_MASS {
+    if e1.mass - e0.mass < SMALL_MASS {
         // Little mass: Simpson's rule on the ends and one middle column.
         arena.resize(m + k, 0.0);
-        let (g0, g1) = (p.at(s0).1, p.at(s1).1);
-        let gm = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m..m + k]);
-        if let Some(u) = ends.2 {
-            c.column_replayed(u, q, &mut arena[ends.1..ends.1 + k]);
+        let gm = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m..m + k]).1;
+        if pending {
+            c.column_replayed(e1.u, q, &mut arena[e1.at..e1.at + k]);
         }
         for (z, o) in out.iter_mut().enumerate() {
             *o += h / 6.0
-                * (g0 * arena[ends.0 + z] + 4.0 * gm * arena[m + z] + g1 * arena[ends.1 + z]);
+                * (e0.weight * arena[e0.at + z]
+                    + 4.0 * gm * arena[m + z]
+                    + e1.weight * arena[e1.at + z]);
         }
         arena.truncate(m);
         return 1;
     }
     arena.resize(m + 3 * k, 0.0);
-    let mut g = [p.at(s0).1, 0.0, 0.0, 0.0, p.at(s1).1];
+    let mut g = [e0.weight, 0.0, 0.0, 0.0, e1.weight];
+    let mut u_mid = 0.0;
     for (i, x) in LOBATTO_X.iter().enumerate() {
-        g[i + 1] = column_at(c, p, s0 + h * x, q, &mut arena[m + i * k..m + (i + 1) * k]);
+        let (u, w) = column_at(c, p, s0 + h * x, q, &mut arena[m + i * k..m + (i + 1) * k]);
+        g[i + 1] = w;
+        if i == 1 {
+            u_mid = u;
+        }
     }
-    if let Some(u) = ends.2 {
-        c.column_replayed(u, q, &mut arena[ends.1..ends.1 + k]);
+    if pending {
+        c.column_replayed(e1.u, q, &mut arena[e1.at..e1.at + k]);
     }
     let width = p.w * (p.x(s1).0 - p.x(s0).0);
-    let offsets = [ends.0, m, m + k, m + 2 * k, ends.1];
+    let offsets = [e0.at, m, m + k, m + 2 * k, e1.at];
     let mut err = 0.0f64;
     for z in 0..k {
         let f = |i: usize| arena[offsets[i] + z] * g[i];
@@ -512,11 +550,24 @@ fn lobatto(
         }
     } else {
         let mid = 0.5 * (s0 + s1);
+        let t = p.a + p.w * p.x(mid).0;
+        let em = End {
+            at: m + k,
+            u: u_mid,
+            mass: if t <= 0.0 {
+                0.0
+            } else if t >= 1.0 {
+                1.0
+            } else {
+                normal_cdf(u_mid)
+            },
+            weight: g[2],
+        };
         taken += lobatto(
             c,
             p,
             (s0, mid),
-            (ends.0, m + k, None),
+            (e0, em, false),
             depth + 1,
             q,
             arena,
@@ -527,7 +578,7 @@ fn lobatto(
             c,
             p,
             (mid, s1),
-            (m + k, ends.1, None),
+            (em, e1, false),
             depth + 1,
             q,
             arena,
