@@ -137,16 +137,17 @@ fn main() {
         }
     });
     let (columns, updates, breaks) = work.counters();
-    let (walks, replays) = work.chain_counters();
+    let (walks, replays, repairs) = work.chain_counters();
     println!(
-        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames; {:.1} columns per frame, kinks found again at {updates} frames, {:.1} breaks per frame; chains {:.1} wrapped, {:.1} replayed per frame)",
+        "zone masses: {:.2} µs per frame wall, {:.2} µs CPU, one thread ({} frames; {:.1} columns per frame, kinks found again at {updates} frames, {:.1} breaks per frame; chains {:.1} wrapped, {:.1} replayed, {:.1} replayed in part per frame)",
         wall * 1e6 / sample.len() as f64,
         cpu * 1e6 / sample.len() as f64,
         sample.len(),
         columns as f64 / sample.len() as f64,
         breaks as f64 / sample.len() as f64,
         walks as f64 / sample.len() as f64,
-        replays as f64 / sample.len() as f64
+        replays as f64 / sample.len() as f64,
+        repairs as f64 / sample.len() as f64
     );
     // Consecutive frames, as a recording streams them; the least of 3 repetitions (other
     // sessions share the cores).

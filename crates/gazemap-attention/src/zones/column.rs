@@ -62,6 +62,8 @@ pub(crate) struct ColumnScratch {
     /// Columns whose chain was found by gift wrapping, and replayed (counters of the benchmark).
     pub(super) walks: usize,
     pub(super) replays: usize,
+    /// Columns whose chain was replayed in part and completed by gift wrapping.
+    pub(super) repairs: usize,
     /// Gift wrapping in every column (the tests' comparison).
     pub(super) no_replay: bool,
 }
@@ -203,11 +205,21 @@ impl Columns<'_> {
     /// [`Columns::column`], replaying the last column's chain where it is still the hull's.
     pub(super) fn column_replayed(&self, u: f64, s: &mut ColumnScratch, out: &mut [f64]) {
         let at = self.at(u, &mut s.q);
-        if !s.no_replay && !s.chain.is_empty() && replay(&at, &s.q, &mut s.chain) {
-            s.replays += 1;
+        let found = if s.no_replay || s.chain.is_empty() {
+            Replay::Wrap
         } else {
-            self.wrap(&at, &s.q, &mut s.chain);
-            s.walks += 1;
+            replay(&at, &s.q, &mut s.chain)
+        };
+        match found {
+            Replay::Done => s.replays += 1,
+            Replay::Extend => {
+                self.extend(&at, &s.q, &mut s.chain);
+                s.repairs += 1;
+            }
+            Replay::Wrap => {
+                self.wrap(&at, &s.q, &mut s.chain);
+                s.walks += 1;
+            }
         }
         self.walk(&at, &s.q, &s.chain, out);
     }
@@ -279,7 +291,16 @@ impl Columns<'_> {
             p: 0.0,
             f: fs,
         });
-        let mut p_at = 0.0;
+        self.extend(at, q, chain);
+    }
+
+    /// Gift wrapping on from the chain's last vertex: the next hull vertex counter-clockwise
+    /// while their tie lies within the window.
+    fn extend(&self, at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) {
+        let Some(last) = chain.last() else {
+            return;
+        };
+        let (mut i, mut p_at) = (last.marker, last.p);
         for _ in 0..=2 * q.len() + 2 {
             // The next hull vertex counter-clockwise (every other point left of i → j; of
             // collinear ones the farther).
@@ -335,6 +356,19 @@ impl Columns<'_> {
             // Marker i's cut-off arc within [p_at, p_to].
             let qi = q[i];
             let zone = zones.marker_zone[i];
+            if c0 > 0.0 {
+                // Both ends of the cone inside the cut-off (f·q ≥ cos c |f|, squared): so is
+                // all of it (the cone is under π and the cut-off's arc a connected one under π).
+                let f_to = chain.get(a + 1).map_or(at.fe, |l| l.f);
+                let inside = |f: [f64; 2]| {
+                    let d = f[0] * qi[0] + f[1] * qi[1];
+                    d > 0.0 && d * d >= c0 * c0 * (f[0] * f[0] + f[1] * f[1])
+                };
+                if inside(f_at) && inside(f_to) {
+                    walk.cross(zone, f_at);
+                    continue;
+                }
+            }
             let r = (qi[0] * qi[0] + qi[1] * qi[1]).sqrt();
             if c0 <= -r {
                 walk.cross(zone, f_at);
@@ -367,20 +401,25 @@ impl Columns<'_> {
     }
 }
 
-/// Re-derives the ties of `chain` from this column's `q` and verifies that it is still the
-/// hull's chain of the window (the module's doc); on success the links hold this column's ties.
-fn replay(at: &At, q: &[[f64; 2]], chain: &mut [Link]) -> bool {
-    let (first, last) = (chain[0].marker, chain[chain.len() - 1].marker);
+/// What [`replay`] found of the last column's chain in this one.
+enum Replay {
+    /// The chain is this column's.
+    Done,
+    /// Its verified start is (the chain is cut after it): gift wrapping goes on from there.
+    Extend,
+    /// Its first vertex is not the support at the window's start.
+    Wrap,
+}
+
+/// Re-derives the ties of `chain` from this column's `q` and verifies, link by link, that it is
+/// still the hull's chain of the window (the module's doc). The links verified hold this
+/// column's ties; the chain is cut after the last of them.
+fn replay(at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) -> Replay {
     let (fs, fe) = (at.fs, at.fe);
     let dot = |f: [f64; 2], p: [f64; 2]| f[0] * p[0] + f[1] * p[1];
-    let (s0, s1) = (dot(fs, q[first]), dot(fe, q[last]));
-    let mut bad = false;
-    for &p in q {
-        bad |= dot(fs, p) > s0;
-        bad |= dot(fe, p) > s1;
-    }
-    if bad {
-        return false;
+    let s0 = dot(fs, q[chain[0].marker]);
+    if q.iter().any(|&p| dot(fs, p) > s0) {
+        return Replay::Wrap;
     }
     chain[0].p = 0.0;
     chain[0].f = fs;
@@ -391,20 +430,34 @@ fn replay(at: &At, q: &[[f64; 2]], chain: &mut [Link]) -> bool {
         let c = [qj[0] - qi[0], qj[1] - qi[1]];
         // Every marker on the inner (left) side of the edge i → j, to rounding.
         let tol = -1e-12 * (c[0].abs() + c[1].abs());
+        let mut bad = false;
         for qk in q {
             let v = [qk[0] - qi[0], qk[1] - qi[1]];
             bad |= c[0] * v[1] - c[1] * v[0] < tol;
         }
+        if bad {
+            chain.truncate(a);
+            return Replay::Extend;
+        }
         let n = [c[1], -c[0]];
         let p = at.rel(n);
-        if bad || !(p >= p_at && p < at.p_end) {
-            return false;
+        if !(p >= p_at && p < at.p_end) {
+            // A hull edge whose tie is beyond the window: the chain ends before it.
+            chain.truncate(a);
+            return Replay::Done;
         }
         chain[a].p = p;
         chain[a].f = n;
         p_at = p;
     }
-    true
+    // The last vertex must own the window's end (else the chain goes on).
+    let last = chain[chain.len() - 1].marker;
+    let s1 = dot(fe, q[last]);
+    if q.iter().any(|&p| dot(fe, p) > s1) {
+        Replay::Extend
+    } else {
+        Replay::Done
+    }
 }
 
 #[cfg(test)]

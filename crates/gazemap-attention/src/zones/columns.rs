@@ -92,10 +92,15 @@ impl MassWorkspace {
         (self.columns, self.kink_updates, self.breaks_total)
     }
 
-    /// The columns' chains since the workspace was made: found by gift wrapping, and replayed
-    /// from the column before (module `zones::column`).
-    pub fn chain_counters(&self) -> (usize, usize) {
-        (self.scratch.walks, self.scratch.replays)
+    /// The columns' chains since the workspace was made: found by gift wrapping, replayed
+    /// from the column before, and replayed in part then completed by gift wrapping (module
+    /// `zones::column`).
+    pub fn chain_counters(&self) -> (usize, usize, usize) {
+        (
+            self.scratch.walks,
+            self.scratch.replays,
+            self.scratch.repairs,
+        )
     }
 }
 
@@ -868,9 +873,12 @@ mod tests {
                 }
                 cases += 1;
             }
-            let (walks, replayed) = work.chain_counters();
-            assert_eq!(walked.chain_counters().1, 0);
-            assert!(replayed > walks, "{walks} walks, {replayed} replays");
+            let (walks, replayed, repaired) = work.chain_counters();
+            assert_eq!(walked.chain_counters().1 + walked.chain_counters().2, 0);
+            assert!(
+                replayed > walks && repaired > 0,
+                "{walks} walks, {replayed} replays, {repaired} repairs"
+            );
             replays += replayed;
         }
         assert!(cases == 80 && replays > 0);
