@@ -13,7 +13,8 @@
 //! side of each tie's edge, to 1e-12 of the edge's length; the first vertex the support at the
 //! window's start and the last at its end; the ties in order within the window). A chain that
 //! passes is the one gift wrapping would find (up to cells of zero width), so the masses are the
-//! walk's; one that fails is found again by gift wrapping. Both then share the same walk of the
+//! walk's; where a link fails, the links before it are kept and gift wrapping goes on from the
+//! last of them (from scratch when the first vertex is not the support at the window's start). Both then share the same walk of the
 //! chain (cut-off arcs and CDF differences), so a replayed column equals the walked one
 //! (tested, `a_replayed_chain_gives_the_walks_masses`).
 

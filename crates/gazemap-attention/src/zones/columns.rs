@@ -10,7 +10,8 @@
 //! `D = diag(σx² sin²θ + σz² cos²θ, σy²)` (`D = I` without scaling). In `f = D^{1/2} e` (angle
 //! γ, an orientation-preserving map of the circle) the nearest marker is the point of
 //! `q = D^{−1/2} p` farthest in the direction f, so the cells along the column are the normal
-//! cones of the convex hull of the q's, walked by gift wrapping (a tie of markers i, j at the
+//! cones of the convex hull of the q's, walked by gift wrapping or by the replay of the column
+//! before it, verified (module `column`, which owns one column; a tie of markers i, j at the
 //! γ of the normal of `q_j − q_i`), and the cut-off `d_camera·u ≥ cos c` is the arc
 //! `|γ − ∠q| ≤ acos(cos c / |q|)`. Both are walked with vectors and a pseudo-angle (no
 //! trigonometry per step); φ is taken (one `atan2`) only where the zone changes. The column's
