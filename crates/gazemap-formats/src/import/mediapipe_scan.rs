@@ -160,33 +160,21 @@ impl Scanner<'_> {
             self.at += 1;
         }
         // w, its digit count (leading zeros of the fraction included: harmless, w stays small).
-        let (mut w, mut digits, mut frac) = (0u64, 0u32, 0i32);
+        let (mut w, mut digits, mut frac) = (0u64, 0usize, 0i32);
         let int_start = self.at;
-        while let Some(&b) = self.bytes.get(self.at)
-            && b.is_ascii_digit()
-        {
-            w = w.wrapping_mul(10).wrapping_add(u64::from(b - b'0'));
-            digits += 1;
-            self.at += 1;
-        }
-        let int_digits = self.at - int_start;
+        let int_digits = self.accumulate(&mut w);
         if int_digits == 0 || (int_digits > 1 && self.bytes[int_start] == b'0') {
             return None;
         }
+        digits += int_digits;
         if self.bytes.get(self.at) == Some(&b'.') {
             self.at += 1;
-            let frac_start = self.at;
-            while let Some(&b) = self.bytes.get(self.at)
-                && b.is_ascii_digit()
-            {
-                w = w.wrapping_mul(10).wrapping_add(u64::from(b - b'0'));
-                digits += 1;
-                self.at += 1;
-            }
-            if self.at == frac_start {
+            let frac_digits = self.accumulate(&mut w);
+            if frac_digits == 0 {
                 return None;
             }
-            frac = (self.at - frac_start) as i32;
+            digits += frac_digits;
+            frac = frac_digits as i32;
         }
         let mut exp = 0i32;
         if let Some(b'e' | b'E') = self.bytes.get(self.at) {
@@ -229,6 +217,19 @@ impl Scanner<'_> {
             self.text[start..self.at].parse().ok()?
         };
         x.is_finite().then_some(x)
+    }
+
+    /// Consumes ASCII digits, appending them to `w` (wrapping: only meaningful for ≤ 19
+    /// digits in all); their count.
+    fn accumulate(&mut self, w: &mut u64) -> usize {
+        let start = self.at;
+        while let Some(&b) = self.bytes.get(self.at)
+            && b.is_ascii_digit()
+        {
+            *w = w.wrapping_mul(10).wrapping_add(u64::from(b - b'0'));
+            self.at += 1;
+        }
+        self.at - start
     }
 
     /// Consumes ASCII digits; their count.
