@@ -103,8 +103,8 @@ pub(crate) fn fit_likelihood<P: Likelihood>(
     } = choose_hyperparameters(params, data, problem, subset, observer)?;
     let kernel = make_kernel(params, &hyper, data.dim())?;
     let (core, factors) = match (searched, searched_factors) {
-        // The search's best evaluation kept its factors (exact likelihoods): they are the
-        // final ones, at the optimum's (ℓ, λ) as the search held them.
+        // The search's best evaluation kept its factors (exact and sparse likelihoods): they are
+        // the final ones, at the optimum's (ℓ, λ) as the search held them.
         (Some(core), Some(factors)) => {
             observer.on_event(&FitEvent::Stage(FACTORS_FROM_SEARCH));
             finish_report(&mut report, &core, &hyper, bounds.as_ref());
@@ -141,8 +141,8 @@ pub(crate) fn fit_likelihood<P: Likelihood>(
     })
 }
 
-/// The stage reported when the search's best evaluation supplies the final factors (exact
-/// likelihoods), instead of "final factorization".
+/// The stage reported when the search's best evaluation supplies the final factors (exact and
+/// sparse likelihoods), instead of "final factorization".
 pub(crate) const FACTORS_FROM_SEARCH: &str = "final factors from the search";
 
 /// Noise-to-signal ratio below which duplicate training points are an error for fixed

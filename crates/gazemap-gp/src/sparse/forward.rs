@@ -73,7 +73,6 @@ impl SparseProblem<'_> {
             .into_par_iter()
             .map(|(lo, hi)| {
                 let mut f = Forward::zeros(m, q);
-                let mut r = Mat::<f64>::zeros(BLOCK, m);
                 let mut v = Mat::<f64>::zeros(m, BLOCK);
                 let mut lam = vec![0.0; BLOCK];
                 let mut hy = Mat::<f64>::zeros(BLOCK, q);
@@ -81,17 +80,10 @@ impl SparseProblem<'_> {
                 let mut start = lo;
                 while start < hi {
                     let b = BLOCK.min(hi - start);
-                    let mut rb = r.as_mut().subrows_mut(0, b);
                     let mut vb = v.as_mut().subcols_mut(0, b);
                     let lam = &mut lam[..b];
-                    self.block_corr(kernel, start, rb.as_mut());
-                    self.whiten(
-                        &lam_pt[start..start + b],
-                        l_m,
-                        rb.as_ref(),
-                        vb.as_mut(),
-                        lam,
-                    );
+                    self.block_corr_t(kernel, start, vb.as_mut());
+                    self.whiten(&lam_pt[start..start + b], l_m, vb.as_mut(), lam);
                     for (i, &li) in lam.iter().enumerate() {
                         for k in 0..p {
                             hy[(i, k)] = self.h[(start + i, k)];

@@ -175,7 +175,9 @@ impl SparseProblem<'_> {
                     let rb = r.as_ref().subrows(0, b);
                     let lam_blk = &lam_pt[start..start + b];
                     if self.fitc || hetero {
-                        self.whiten(lam_blk, l_m, rb, v.as_mut().subcols_mut(0, b), lam);
+                        let mut vb = v.as_mut().subcols_mut(0, b);
+                        vb.copy_from(rb.transpose());
+                        self.whiten(lam_blk, l_m, vb, lam);
                     } else {
                         lam.copy_from_slice(lam_blk);
                     }

@@ -7,6 +7,14 @@
 //! that accumulate the m×m sufficient statistics (forward pass) and contract the gradient
 //! weights (backward pass). Memory is O(m² + block·m), time O(n·m²) per evaluation.
 //!
+//! **Cost.** Per row block of b rows, the forward pass evaluates R_blkᵀ (m×b, kernel columns
+//! over Z, the layout of the solve: no transposed copy), solves V = L_m⁻¹R_blkᵀ (m²b/2
+//! multiply-adds) and accumulates A Aᵀ (m²b/2, lower triangle); the backward pass forms
+//! R_blk T (m²b) and contracts it with ∂R_blk. The solve is what the positive-definite
+//! formulation costs over the former Φ = R_mnΛ⁻¹R_nm (whose forward pass was the m²b/2 of Φ
+//! alone); a searched fit makes no final forward pass, as its best evaluation keeps the
+//! predictor's factors.
+//!
 //! **Formulas** (unit amplitude, as in [`crate::exact`]; K_m = R_mm + jitter = L_m L_mᵀ,
 //! Q = R_nm K_m⁻¹ R_mn):
 //!
@@ -84,6 +92,9 @@ pub(crate) struct SparseProblem<'a> {
     /// The design H, n×p.
     pub h: MatRef<'a, f64>,
     pub z: Rows<'a>,
+    /// The inducing points dimension-major (m·dim), for the kernel columns over Z of one
+    /// data point: the forward pass writes R_blkᵀ (m×b) directly, column by column.
+    pub zt: Vec<f64>,
     pub fitc: bool,
     /// Plug-in or marginal β (marginal only matters with a basis).
     pub beta_mode: BetaMode,
@@ -120,6 +131,7 @@ impl<'a> SparseProblem<'a> {
             y: data.y(),
             h: MatRef::from_column_major_slice(h, data.n(), p),
             z: Rows::new(z, data.dim()),
+            zt: to_columns(z, data.dim()),
             fitc: params.method == Method::Fitc,
             beta_mode: params.beta,
         }
@@ -133,20 +145,6 @@ impl<'a> SparseProblem<'a> {
     }
     fn p(&self) -> usize {
         self.h.ncols()
-    }
-
-    /// R_blk (b×m) for rows `start..start+b` into `out` (b×m).
-    fn block_corr<K: Kernel>(&self, kernel: &K, start: usize, mut out: MatMut<'_, f64>) {
-        let b = out.nrows();
-        let xb = self.xc.range(start, b);
-        for j in 0..self.m() {
-            let col = out
-                .as_mut()
-                .col_mut(j)
-                .try_as_col_major_mut()
-                .expect("contiguous");
-            kernel.corr_column(xb, self.z.row(j), col.as_slice_mut());
-        }
     }
 
     /// R_blk (b×m) and ∂R_blk/∂ηₖ (`dr[k]`, b×m) for rows `start..start+b`; `tmp` holds
@@ -175,17 +173,32 @@ impl<'a> SparseProblem<'a> {
         }
     }
 
-    /// V = L_m⁻¹R_blkᵀ (m×b, into `v`) and Λᵢ (into `lam`) from the block's noise ratios
-    /// λᵢ (`lam_pt`): λᵢ (VFE) or λᵢ + 1 − ‖Vᵢ‖² (FITC).
+    /// R_blkᵀ (m×b) for rows `start..start+b` into `out` (m×b): column i is the kernel column
+    /// of point `start + i` over the inducing points, the same values as the
+    /// columns of [`SparseProblem::block_corr_grad`] (the squared distance is symmetric in its two points), in
+    /// the layout the triangular solve of [`SparseProblem::whiten`] takes without a transposed
+    /// copy.
+    fn block_corr_t<K: Kernel>(&self, kernel: &K, start: usize, mut out: MatMut<'_, f64>) {
+        let zc = Cols::new(&self.zt, self.xc.dim());
+        for i in 0..out.ncols() {
+            let col = out
+                .as_mut()
+                .col_mut(i)
+                .try_as_col_major_mut()
+                .expect("contiguous");
+            kernel.corr_column(zc, self.x.row(start + i), col.as_slice_mut());
+        }
+    }
+
+    /// V = L_m⁻¹R_blkᵀ in place (`v` holds R_blkᵀ, m×b, on entry) and Λᵢ (into `lam`) from the
+    /// block's noise ratios λᵢ (`lam_pt`): λᵢ (VFE) or λᵢ + 1 − ‖Vᵢ‖² (FITC).
     fn whiten(
         &self,
         lam_pt: &[f64],
         l_m: MatRef<'_, f64>,
-        r: MatRef<'_, f64>,
         mut v: MatMut<'_, f64>,
         lam: &mut [f64],
     ) {
-        v.copy_from(r.transpose());
         faer::linalg::triangular_solve::solve_lower_triangular_in_place(l_m, v.as_mut(), Par::Seq);
         lam.copy_from_slice(lam_pt);
         if !self.fitc {
@@ -247,6 +260,18 @@ impl Likelihood for SparseProblem<'_> {
         factors: bool,
     ) -> Result<(CoreEval, Option<SparseFactors>)> {
         self.eval(kernel, lambda, v, grad, factors)
+    }
+    /// Value and gradient in one evaluation (the gradient's backward pass needs the forward
+    /// pass's B̂, and q is re-evaluated there), keeping the predictor's factors: they are m×m
+    /// and computed anyway, so the search's best evaluation also serves as the final one (no
+    /// final forward pass over the data).
+    fn evaluate_value(
+        &self,
+        kernel: &AnyKernel,
+        lambda: f64,
+        v: &[f64],
+    ) -> Result<(CoreEval, Option<SparseFactors>)> {
+        self.eval(kernel, lambda, v, true, true)
     }
 }
 
