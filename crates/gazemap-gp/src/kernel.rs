@@ -196,9 +196,30 @@ impl<'a> Cols<'a> {
     }
 }
 
+/// Runs `f` under the best SIMD instruction set the CPU has (pulp's run-time dispatch), with
+/// `f`'s body compiled for it: `f` is called through `FnMut`, the closure's own function, which
+/// an `#[inline(always)]` closure inlines into pulp's target-feature function. (pulp's own
+/// closure path calls `FnOnce::call_once`, a shim that is not inlined, so the kernels' loops
+/// ran as baseline SSE2 code.) The arithmetic is the same either way: no FMA contraction.
+#[inline(always)]
+fn vectorized<R>(f: impl FnMut() -> R) -> R {
+    struct Op<F>(F);
+    impl<R, F: FnMut() -> R> pulp::WithSimd for Op<F> {
+        type Output = R;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(mut self, _simd: S) -> R {
+            (self.0)()
+        }
+    }
+    pulp::Arch::new().dispatch(Op(f))
+}
+
 /// `out[i] = |xᵢ − c|²` for every point of `x`, vectorized (k-means and other distance scans).
 pub(crate) fn sq_dist_column(x: Cols<'_>, c: &[f64], out: &mut [f64]) {
-    pulp::Arch::new().dispatch(|| sq_dist_into(x, c, &[1.0], out, None));
+    vectorized(
+        #[inline(always)]
+        || sq_dist_into(x, c, &[1.0], out, None),
+    );
 }
 
 /// Dimension-major copy of row-major points (`x.len() = n·dim`), for [`Cols::new`].
@@ -309,24 +330,30 @@ impl Kernel for SquaredExponential {
     }
     fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
         let h = self.half_inv_l2;
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &[1.0], out, None);
-            for o in &mut out[..x.len()] {
-                *o = exp_neg(*o * h);
-            }
-        });
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &[1.0], out, None);
+                for o in &mut out[..x.len()] {
+                    *o = exp_neg(*o * h);
+                }
+            },
+        );
     }
     fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
         let h = self.half_inv_l2;
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &[1.0], out, None);
-            for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
-                let u = *o * h;
-                let v = exp_neg(u);
-                *o = v;
-                *g = 2.0 * u * v;
-            }
-        });
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &[1.0], out, None);
+                for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
+                    let u = *o * h;
+                    let v = exp_neg(u);
+                    *o = v;
+                    *g = 2.0 * u * v;
+                }
+            },
+        );
     }
 }
 
@@ -404,29 +431,35 @@ impl Kernel for ArdSquaredExponential {
             // a kernel built for another dimension: as `eval` does, pair what there is
             return pairwise_column(self, x, c, out, None);
         }
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &self.inv_l, out, None);
-            for o in &mut out[..x.len()] {
-                *o = exp_neg(0.5 * *o);
-            }
-        });
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &self.inv_l, out, None);
+                for o in &mut out[..x.len()] {
+                    *o = exp_neg(0.5 * *o);
+                }
+            },
+        );
     }
     fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
         if self.inv_l.len() != x.dim {
             return pairwise_column(self, x, c, out, Some(grad));
         }
         let len = x.len();
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &self.inv_l, out, Some(grad));
-            for o in &mut out[..len] {
-                *o = exp_neg(0.5 * *o);
-            }
-            for gk in grad[..self.inv_l.len() * len].chunks_exact_mut(len) {
-                for (g, v) in gk.iter_mut().zip(&out[..len]) {
-                    *g *= v;
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &self.inv_l, out, Some(grad));
+                for o in &mut out[..len] {
+                    *o = exp_neg(0.5 * *o);
                 }
-            }
-        });
+                for gk in grad[..self.inv_l.len() * len].chunks_exact_mut(len) {
+                    for (g, v) in gk.iter_mut().zip(&out[..len]) {
+                        *g *= v;
+                    }
+                }
+            },
+        );
     }
 }
 
@@ -486,25 +519,31 @@ impl Kernel for Matern52 {
     }
     fn corr_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64]) {
         let q = self.sqrt5_inv_l;
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &[1.0], out, None);
-            for o in &mut out[..x.len()] {
-                let s = o.sqrt() * q;
-                *o = (1.0 + s + s * s / 3.0) * exp_neg(s);
-            }
-        });
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &[1.0], out, None);
+                for o in &mut out[..x.len()] {
+                    let s = o.sqrt() * q;
+                    *o = (1.0 + s + s * s / 3.0) * exp_neg(s);
+                }
+            },
+        );
     }
     fn corr_grad_column(&self, x: Cols<'_>, c: &[f64], out: &mut [f64], grad: &mut [f64]) {
         let q = self.sqrt5_inv_l;
-        pulp::Arch::new().dispatch(|| {
-            sq_dist_into(x, c, &[1.0], out, None);
-            for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
-                let s = o.sqrt() * q;
-                let e = exp_neg(s);
-                *g = s * s * (1.0 + s) * e / 3.0;
-                *o = (1.0 + s + s * s / 3.0) * e;
-            }
-        });
+        vectorized(
+            #[inline(always)]
+            || {
+                sq_dist_into(x, c, &[1.0], out, None);
+                for (o, g) in out[..x.len()].iter_mut().zip(&mut grad[..x.len()]) {
+                    let s = o.sqrt() * q;
+                    let e = exp_neg(s);
+                    *g = s * s * (1.0 + s) * e / 3.0;
+                    *o = (1.0 + s + s * s / 3.0) * e;
+                }
+            },
+        );
     }
 }
 
