@@ -221,6 +221,37 @@ fn no_labelled_frames_is_bad_input() {
     assert_bad_input(&o, &["no labelled frames"]);
 }
 
+#[test]
+fn train_refuses_the_plus_methods_naming_the_flag_value() {
+    let (dir, _) = small_recording();
+    let frames = dir.path().join("frames.csv");
+    let markers = dir.path().join("markers.json");
+    for method in ["cv-plus", "jackknife-plus", "cv-plus-frames"] {
+        let model = dir.path().join(format!("refused-{method}.model"));
+        let o = gazemap(&[
+            "train",
+            "--frames",
+            frames.to_str().unwrap(),
+            "--markers",
+            markers.to_str().unwrap(),
+            "--preset",
+            "calibrated",
+            "--conformal-method",
+            method,
+            "--out",
+            model.to_str().unwrap(),
+        ]);
+        let flag = format!("--conformal-method {method}:");
+        let value = format!("= {method}:");
+        assert_bad_input(&o, &[&flag, &value, "evaluate (or demo) measures them"]);
+        let e = stderr(&o);
+        for rust_name in ["CvPlus", "JackknifePlus", "CvPlusFrames"] {
+            assert!(!e.contains(rust_name), "{rust_name:?} in\n{e}");
+        }
+        assert!(!model.exists(), "no model file written for {method}");
+    }
+}
+
 /// The gaze model trained (`gazemap train`) on the small recording, once.
 fn small_model() -> &'static Path {
     static MODEL: OnceLock<PathBuf> = OnceLock::new();

@@ -760,6 +760,14 @@ pub fn evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
 pub fn train(args: &TrainArgs) -> anyhow::Result<ExitCode> {
     gazemap_formats::check_output(&args.out, &[&args.frames, &args.markers])?;
     let params = args.model.params()?;
+    // Refused before reading the inputs; the flag as the user spelled it.
+    params.check_storable().with_context(|| {
+        let flag = args.model.conformal_method.to_possible_value();
+        format!(
+            "train --conformal-method {}: a model file cannot carry these regions",
+            flag.as_ref().map_or("?", |v| v.get_name())
+        )
+    })?;
     let (records, markers) = read_inputs(&args.frames, &args.markers)?;
     let bar = spinner("fitting");
     let model = params

@@ -154,6 +154,16 @@ pub enum ConformalMethod {
 }
 
 impl ConformalMethod {
+    /// The name on the command line (`--conformal-method`) and in messages.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ConformalMethod::Jackknife => "jackknife",
+            ConformalMethod::JackknifePlus => "jackknife-plus",
+            ConformalMethod::CvPlus => "cv-plus",
+            ConformalMethod::CvPlusFrames => "cv-plus-frames",
+        }
+    }
+
     /// Whether the region is the jackknife+ / CV+ one (the fold models predict every frame).
     pub fn is_plus(self) -> bool {
         self != ConformalMethod::Jackknife
@@ -225,7 +235,7 @@ impl CalibrationOptions {
         if self.method.is_plus() && !self.conformal {
             return Err(StudyError::InvalidModelOption {
                 key: "calibration.method".to_owned(),
-                value: format!("{:?}", self.method),
+                value: self.method.as_str().to_owned(),
                 reason: "jackknife+ and CV+ are conformal: not with conformal = false".to_owned(),
             });
         }

@@ -427,6 +427,23 @@ impl ValidGazeModelParams {
         Ok((theta, phi))
     }
 
+    /// Checks that a model of these options can be stored in a model file: jackknife+ and CV+
+    /// regions need every fold model at prediction time, which a model file does not carry
+    /// ([`GazeModel`] refuses them in [`Self::fit`]; `train` asks before reading its inputs).
+    pub fn check_storable(&self) -> Result<(), StudyError> {
+        if self.0.preset == Preset::Calibrated && self.0.calibration.method.is_plus() {
+            return Err(StudyError::InvalidModelOption {
+                key: "calibration.method".to_owned(),
+                value: self.0.calibration.method.as_str().to_owned(),
+                reason: "jackknife+ and CV+ regions need every fold model at prediction time, \
+                         which a model file does not store: evaluate (or demo) measures them; \
+                         train a model with the jackknife method"
+                    .to_owned(),
+            });
+        }
+        Ok(())
+    }
+
     /// Fits a model for every phase of `records`: the normalization of each driver and phase
     /// from their own frames, then the GPs of each phase on all its labelled frames.
     pub fn fit<'a>(
@@ -435,16 +452,7 @@ impl ValidGazeModelParams {
         markers: &MarkerSet,
         observer: &mut dyn FnMut(Phase, Angle, &gazemap_gp::FitEvent),
     ) -> Result<GazeModel, StudyError> {
-        if self.0.preset == Preset::Calibrated && self.0.calibration.method.is_plus() {
-            return Err(StudyError::InvalidModelOption {
-                key: "calibration.method".to_owned(),
-                value: format!("{:?}", self.0.calibration.method),
-                reason: "jackknife+ and CV+ regions need every fold model at prediction time, \
-                         which a model file does not store: evaluate (or demo) measures them; \
-                         train a model with the jackknife method"
-                    .to_owned(),
-            });
-        }
+        self.check_storable()?;
         let method = self.0.pose_normalization;
         let pose_scale = if method.uses_pooled_scale() {
             let scales = pooled_scales(records.clone(), self.0.normalization)?;
