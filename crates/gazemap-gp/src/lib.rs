@@ -96,11 +96,12 @@
 //!
 //! # Modules
 //!
-//! [`data`] (inputs, basis), [`kernel`] (kernels), [`params`] (options), [`fit`] (fitting),
+//! [`coregional`] (the two-output intrinsic coregionalization model), [`data`] (inputs, basis), [`kernel`] (kernels), [`params`] (options), [`fit`] (fitting),
 //! [`model`] (prediction, serialization), [`noise`] (input-dependent noise), [`observer`]
 //! (progress), [`optim`] (bounded L-BFGS); the likelihood engines live in the private `exact`,
 //! `sparse` and `linalg` modules.
 
+pub mod coregional;
 pub mod data;
 pub mod error;
 pub(crate) mod exact;
@@ -115,6 +116,9 @@ pub mod params;
 pub(crate) mod search;
 pub(crate) mod sparse;
 
+pub use coregional::{
+    ICM_MAX_POINTS, IcmData, IcmHyperparameters, IcmModel, IcmNoise, IcmParams, IcmPrediction,
+};
 pub use data::{Basis, TrainingData};
 pub use error::{GpError, Result};
 pub use faer;

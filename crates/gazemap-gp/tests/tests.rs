@@ -3,6 +3,7 @@
 mod util;
 
 mod bad_input;
+mod coregional;
 mod gradients;
 mod heteroscedastic;
 mod observer;
