@@ -693,6 +693,14 @@ fn headpose_one(
         let mut writer = FramesWriter::new(w).map_err(&write_error)?;
         // The first write error stops the writing (the frames still in flight are drained).
         let mut failed: Option<std::io::Error> = None;
+        let mut write = |record: &FrameRecord| {
+            if failed.is_none() {
+                match writer.write(record) {
+                    Ok(()) => written += 1,
+                    Err(e) => failed = Some(e),
+                }
+            }
+        };
         process_in_segments(
             source,
             workers,
@@ -733,14 +741,6 @@ fn headpose_one(
                     }
                 };
                 frames += 1;
-                let mut write = |record: &FrameRecord| {
-                    if failed.is_none() {
-                        match writer.write(record) {
-                            Ok(()) => written += 1,
-                            Err(e) => failed = Some(e),
-                        }
-                    }
-                };
                 match &mut join {
                     Some(join) => join.push(record.frame, video::measured_of(&record), |r| write(&r)),
                     None => write(&record),
@@ -751,17 +751,7 @@ fn headpose_one(
         )
         .context("setting up the head-pose pipeline")?;
         if let Some(join) = join.take() {
-            let mut rest = Vec::new();
-            let counts = join.finish(|r| rest.push(r));
-            for r in &rest {
-                if failed.is_none() {
-                    match writer.write(r) {
-                        Ok(()) => written += 1,
-                        Err(e) => failed = Some(e),
-                    }
-                }
-            }
-            crate::cmd::video::warn_unjoined(counts);
+            video::warn_unjoined(join.finish(|r| write(&r)));
         }
         if let Some(e) = failed {
             return Err(write_error(e).into());
