@@ -31,6 +31,7 @@ pub enum Command {
     Train(crate::cmd::study::TrainArgs),
     Predict(crate::cmd::predict::PredictArgs),
     Attend(crate::cmd::attend::AttendArgs),
+    EvaluateAttention(crate::cmd::attend_eval::EvaluateAttentionArgs),
     Render(crate::cmd::render::RenderArgs),
     /// Detect AprilTags (tag36h11) in images; with a camera, each tag's pose.
     Tags(crate::cmd::vision::TagsArgs),

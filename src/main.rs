@@ -54,6 +54,7 @@ fn run(args: cli::Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Train(args) => cmd::study::train(&args),
         cli::Command::Predict(args) => cmd::predict::predict(&args),
         cli::Command::Attend(args) => cmd::attend::attend(&args),
+        cli::Command::EvaluateAttention(args) => cmd::attend_eval::evaluate_attention(&args),
         cli::Command::Render(args) => cmd::render::render(&args),
         cli::Command::Tags(cmd::vision::TagsArgs {
             command: cmd::vision::TagsCommand::Detect(detect),

@@ -78,9 +78,6 @@ pub struct AttendArgs {
     /// Format of the per-frame records in DIR.
     #[arg(long, value_enum, default_value = "jsonl")]
     pub format: FramesFormat,
-    /// Posterior zone paths drawn (offline) for the uncertainty of glances and events.
-    #[arg(long, value_name = "N", default_value_t = AttentionParams::default().samples)]
-    pub samples: usize,
     /// Seed of the path sampling.
     #[arg(long, value_name = "N", default_value_t = AttentionParams::default().seed)]
     pub seed: u64,
@@ -88,6 +85,17 @@ pub struct AttendArgs {
     /// is used.
     #[arg(long, value_name = "N", default_value_t = gazemap_study::stream::DEFAULT_WARMUP)]
     pub warmup: usize,
+    #[command(flatten)]
+    pub rules: RuleArgs,
+}
+
+/// The attention layer's options shared by `attend` and `evaluate-attention`: sampled paths,
+/// the summary's window and the distraction rules.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RuleArgs {
+    /// Posterior zone paths drawn (offline) for the uncertainty of glances and events.
+    #[arg(long, value_name = "N", default_value_t = AttentionParams::default().samples)]
+    pub samples: usize,
     /// Window of the per-window statistics of the summary, s.
     #[arg(long, value_name = "S", default_value_t = AttentionParams::default().window_s)]
     pub window_s: f64,
@@ -103,6 +111,29 @@ pub struct AttendArgs {
     /// AttenD buffer, s.
     #[arg(long, value_name = "S", default_value_t = EventParams::default().buffer_s)]
     pub buffer_s: f64,
+}
+
+impl RuleArgs {
+    /// The attention parameters, with the path sampling's seed; bad values are a usage error.
+    pub fn params(&self, seed: u64) -> anyhow::Result<AttentionParams> {
+        let defaults = AttentionParams::default();
+        let p = AttentionParams {
+            events: EventParams {
+                buffer_s: self.buffer_s,
+                long_distraction_s: self.long_distraction_s,
+                sharing_window_s: self.sharing_window_s,
+                sharing_total_s: self.sharing_total_s,
+                ..defaults.events
+            },
+            samples: self.samples,
+            seed,
+            window_s: self.window_s,
+            ..defaults
+        };
+        p.check()
+            .map_err(|e| UsageError(format!("bad option: {e}")))?;
+        Ok(p)
+    }
 }
 
 /// `--mode`.
@@ -125,23 +156,7 @@ pub enum FramesFormat {
 
 impl AttendArgs {
     fn params(&self) -> anyhow::Result<AttentionParams> {
-        let defaults = AttentionParams::default();
-        let p = AttentionParams {
-            events: EventParams {
-                buffer_s: self.buffer_s,
-                long_distraction_s: self.long_distraction_s,
-                sharing_window_s: self.sharing_window_s,
-                sharing_total_s: self.sharing_total_s,
-                ..defaults.events
-            },
-            samples: self.samples,
-            seed: self.seed,
-            window_s: self.window_s,
-            ..defaults
-        };
-        p.check()
-            .map_err(|e| UsageError(format!("bad option: {e}")))?;
-        Ok(p)
+        self.rules.params(self.seed)
     }
 }
 
@@ -149,10 +164,15 @@ impl AttendArgs {
 /// the markers' groups.
 pub fn load_zones(zones: Option<&Path>, markers: Option<&Path>) -> anyhow::Result<ZoneSet> {
     let markers = markers.map(MarkerSet::read).transpose()?;
+    zones_of(zones, markers.as_ref())
+}
+
+/// The zones of a zones file (with the markers its marker zones need), or the markers' groups.
+pub fn zones_of(zones: Option<&Path>, markers: Option<&MarkerSet>) -> anyhow::Result<ZoneSet> {
     Ok(match zones {
         Some(path) => {
             let file = ZonesFile::read(path)?;
-            ZoneSet::from_file(&file, markers.as_ref())
+            ZoneSet::from_file(&file, markers)
                 .with_context(|| format!("zones {}", path.display()))?
         }
         None => {
@@ -161,7 +181,7 @@ pub fn load_zones(zones: Option<&Path>, markers: Option<&Path>) -> anyhow::Resul
                     "give --markers (the default zones are the markers' cells) or --zones".into(),
                 )
             })?;
-            ZoneSet::from_markers(&m)?
+            ZoneSet::from_markers(m)?
         }
     })
 }
@@ -517,7 +537,7 @@ pub fn demo_attention(
     quick: bool,
 ) -> anyhow::Result<(Vec<PathBuf>, Vec<String>)> {
     use gazemap_attention::drives::{evaluate_drives, truth_frames_csv, truth_glances_jsonl};
-    use gazemap_attention::evaluate::table_markdown;
+    use gazemap_attention::evaluate::{per_zone_markdown, table_markdown};
     let zones = ZoneSet::from_markers(markers)?;
     let mut config = config.clone();
     let (drivers, duration_s, samples): (Vec<u32>, f64, usize) = if quick {
@@ -572,27 +592,11 @@ pub fn demo_attention(
     let table = table_markdown(&scores);
     let names: Vec<&str> = folds.iter().map(|f| f.drive.driver.as_str()).collect();
     let md = format!(
-        "# Attention on simulated drives\n\nHeld-out drivers: {} drive(s) of {:.0} s ({}), predicted by a model fitted on the other drivers' study frames; glances and events against the drives' truth (docs/attention.md).\n\n{table}\nPer true zone (top-1 / top-3, smoother):\n\n{}\n",
+        "# Attention on simulated drives\n\nHeld-out drivers: {} drive(s) of {:.0} s ({}), predicted by a model fitted on the other drivers' study frames; glances and events against the drives' truth (docs/attention.md).\n\n{table}\nPer true zone (top-1 / top-3, smoother):\n\n{}",
         folds.len(),
         duration_s,
         names.join(", "),
-        scores
-            .iter()
-            .find(|s| s.method == gazemap_attention::Method::Smoother)
-            .map(|s| s
-                .per_zone
-                .iter()
-                .filter(|z| z.frames > 0)
-                .map(|z| format!(
-                    "- {}: {} frames, {:.1}% / {:.1}%",
-                    z.zone,
-                    z.frames,
-                    100.0 * z.top1,
-                    100.0 * z.top3
-                ))
-                .collect::<Vec<_>>()
-                .join("\n"))
-            .unwrap_or_default()
+        per_zone_markdown(&scores, gazemap_attention::Method::Smoother)
     );
     let table_path = dir.join("attention_table.md");
     write_text_atomic(&table_path, &md)?;

@@ -2,6 +2,7 @@
 
 pub mod args;
 pub mod attend;
+pub mod attend_eval;
 pub mod batch;
 pub mod calibrate;
 pub mod demo_maps;

@@ -284,7 +284,7 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    fn params(&self) -> anyhow::Result<gazemap_study::ValidGazeModelParams> {
+    pub(crate) fn params(&self) -> anyhow::Result<gazemap_study::ValidGazeModelParams> {
         let stats = StatsFrames::from(self.stats_frames);
         GazeModelParams::new(self.preset.into())
             .normalization(NormalizationOptions {

@@ -3,9 +3,13 @@
 //! not evaluated (so no evaluated driver reaches training), each evaluated driver's drive is
 //! predicted (whole-input normalization on the
 //! drive's own frames), its attention analysed, and compared with the drive's truth
-//! ([`crate::evaluate`]). No I/O.
+//! ([`crate::evaluate`]); and the same leave-one-driver-out with one model per held-out
+//! driver, on simulated drives or on recorded drives with their truth files
+//! ([`evaluate_drives_lodo`], `gazemap evaluate-attention`). No I/O.
 
-use gazemap_formats::{FrameRecord, MarkerSet, Phase};
+use std::collections::HashMap;
+
+use gazemap_formats::{FrameRecord, GlanceKind, MarkerSet, Phase, TruthFrame, TruthGlance};
 use gazemap_study::simulator::drive::{DriveRecording, simulate_drive};
 use gazemap_study::stream::PredictedFrame;
 use gazemap_study::{
@@ -33,34 +37,138 @@ pub struct DriveFold {
     pub frames: Vec<u64>,
 }
 
-/// The truth of a drive in the zones of `zones` (a marker's glance is its cell's zone, the
-/// road glances the forward road).
-pub fn drive_truth(zones: &ZoneSet, drive: &DriveRecording) -> Truth {
-    let zone = |m: Option<u32>| match m {
+/// The zone of a truth's marker: its cell's zone (or "elsewhere" when the zones leave it out),
+/// the forward road for `None`.
+fn truth_zone(zones: &ZoneSet, marker: Option<u32>) -> usize {
+    match marker {
         None => zones.road(),
         Some(m) => zones
             .zone_of_marker(m)
             .or(zones.elsewhere())
             .unwrap_or(zones.road()),
-    };
+    }
+}
+
+/// The truth of a drive in the zones of `zones` (a marker's glance is its cell's zone, the
+/// road glances the forward road).
+pub fn drive_truth(zones: &ZoneSet, drive: &DriveRecording) -> Truth {
     Truth {
-        labels: drive.truth.iter().map(|m| zone(*m) as u16).collect(),
+        labels: drive
+            .truth
+            .iter()
+            .map(|m| truth_zone(zones, *m) as u16)
+            .collect(),
         glances: drive
             .glances
             .iter()
-            .map(|g| TrueGlance {
-                glance: Glance {
-                    zone: zone(g.marker),
-                    start_s: g.start_s,
-                    end_s: g.end_s,
-                    first_frame: 0,
-                    last_frame: 0,
-                    probability: 1.0,
-                },
-                head_led: g.head_led,
-            })
+            .map(|g| true_glance(zones, g.marker, g.start_s, g.end_s, g.head_led))
             .collect(),
     }
+}
+
+fn true_glance(
+    zones: &ZoneSet,
+    marker: Option<u32>,
+    start_s: f64,
+    end_s: f64,
+    head_led: bool,
+) -> TrueGlance {
+    TrueGlance {
+        glance: Glance {
+            zone: truth_zone(zones, marker),
+            start_s,
+            end_s,
+            first_frame: 0,
+            last_frame: 0,
+            probability: 1.0,
+        },
+        head_led,
+    }
+}
+
+/// One driver's drive (its head-pose frames, in time order) with its truth, as evaluated.
+#[derive(Debug, Clone)]
+pub struct LabelledDrive {
+    /// Driver id (the study's frames of this driver are held out when it is evaluated).
+    pub driver: String,
+    /// The drive's frames.
+    pub frames: Vec<FrameRecord>,
+    /// The truth per frame and the true glances.
+    pub truth: Truth,
+}
+
+impl LabelledDrive {
+    /// A simulated drive with its truth in the zones of `zones`.
+    pub fn simulated(zones: &ZoneSet, drive: DriveRecording) -> Self {
+        let truth = drive_truth(zones, &drive);
+        LabelledDrive {
+            driver: drive.driver,
+            frames: drive.frames,
+            truth,
+        }
+    }
+}
+
+/// The drives of `frames` (grouped by driver and phase, in order of first appearance) joined
+/// with their truth files' records: every frame needs a truth row (driver, phase, frame), and a
+/// driver's true glances are those of `glances` with its id. A marker is mapped to its cell's
+/// zone in `zones`, an empty marker to the forward road.
+pub fn labelled_drives(
+    zones: &ZoneSet,
+    frames: Vec<FrameRecord>,
+    truth_frames: &[TruthFrame],
+    glances: &[TruthGlance],
+) -> Result<Vec<LabelledDrive>, AttentionError> {
+    let truth: HashMap<(&str, Phase, u64), Option<u32>> = truth_frames
+        .iter()
+        .map(|t| ((t.driver.as_str(), t.phase, t.frame), t.marker))
+        .collect();
+    let mut order: Vec<(String, Phase)> = Vec::new();
+    let mut grouped: HashMap<(String, Phase), Vec<FrameRecord>> = HashMap::new();
+    for f in frames {
+        let key = (f.driver.clone(), f.phase);
+        if !grouped.contains_key(&key) {
+            order.push(key.clone());
+        }
+        grouped.entry(key).or_default().push(f);
+    }
+    order
+        .into_iter()
+        .map(|key| {
+            let frames = grouped.remove(&key).unwrap_or_default();
+            let labels = frames
+                .iter()
+                .map(|f| {
+                    truth
+                        .get(&(f.driver.as_str(), f.phase, f.frame))
+                        .map(|m| truth_zone(zones, *m) as u16)
+                        .ok_or_else(|| AttentionError::MissingTruth {
+                            driver: f.driver.clone(),
+                            phase: f.phase,
+                            frame: f.frame,
+                        })
+                })
+                .collect::<Result<Vec<u16>, _>>()?;
+            let glances = glances
+                .iter()
+                .filter(|g| g.driver == key.0)
+                .map(|g| {
+                    true_glance(
+                        zones,
+                        g.marker,
+                        g.start_s,
+                        g.end_s,
+                        g.kind == GlanceKind::Owl,
+                    )
+                })
+                .collect();
+            Ok(LabelledDrive {
+                driver: key.0,
+                frames,
+                truth: Truth { labels, glances },
+            })
+        })
+        .collect()
 }
 
 fn study(context: &str) -> impl FnOnce(gazemap_study::StudyError) -> AttentionError + '_ {
@@ -72,7 +180,8 @@ fn study(context: &str) -> impl FnOnce(gazemap_study::StudyError) -> AttentionEr
 
 /// Evaluates the drives of the study's drivers `drivers` (indices) with one model fitted on the
 /// frames of `records` of every other driver (every `train_step`-th frame), and returns the
-/// folds and the scores summed over them.
+/// folds and the scores summed over them. One fit for all evaluated drivers keeps the demo fast;
+/// [`evaluate_drives_lodo`] fits one model per held-out driver.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate_drives(
     config: &Config,
@@ -101,19 +210,12 @@ pub fn evaluate_drives(
         .fit(training.iter().copied(), markers, &mut |_, _, _| {})
         .map_err(study("fitting the drives' model"))?;
     for drive in drives {
-        let predicted = predict_whole(&fitted, &drive.frames)?;
-        let masses = zones.masses_of_frames(&predicted);
-        let input = RecordingInput {
-            driver: drive.driver.clone(),
-            phase: Phase::Driving,
-            times: predicted.iter().map(|f| f.time_s).collect(),
-            masses,
-        };
-        let attention = analyse(zones, &hmm, params, &input)?;
         let truth = drive_truth(zones, &drive);
+        let (attention, frames) =
+            attend_drive(&fitted, zones, &hmm, params, &drive.driver, &drive.frames)?;
         tally.add(zones, params, &attention, &truth);
         folds.push(DriveFold {
-            frames: predicted.iter().map(|f| f.frame).collect(),
+            frames,
             drive,
             attention,
             truth,
@@ -121,6 +223,105 @@ pub fn evaluate_drives(
     }
     let scores = tally.finish(zones);
     Ok((folds, scores))
+}
+
+/// The attention of one drive under a fitted model: predicted with whole-input normalization,
+/// masses, decoding; and the frame indices analysed.
+fn attend_drive(
+    fitted: &GazeModel,
+    zones: &ZoneSet,
+    hmm: &ZoneHmm,
+    params: &AttentionParams,
+    driver: &str,
+    frames: &[FrameRecord],
+) -> Result<(RecordingAttention, Vec<u64>), AttentionError> {
+    let predicted = predict_whole(fitted, frames)?;
+    let masses = zones.masses_of_frames(&predicted);
+    let input = RecordingInput {
+        driver: driver.to_owned(),
+        phase: frames.first().map_or(Phase::Driving, |f| f.phase),
+        times: predicted.iter().map(|f| f.time_s).collect(),
+        masses,
+    };
+    let attention = analyse(zones, hmm, params, &input)?;
+    Ok((attention, predicted.iter().map(|f| f.frame).collect()))
+}
+
+/// One held-out driver of [`evaluate_drives_lodo`].
+#[derive(Debug, Clone)]
+pub struct LodoFold {
+    /// The held-out driver.
+    pub driver: String,
+    /// Frames of its drive.
+    pub frames: usize,
+    /// Training frames of its model (the study frames of the other drivers, in the drives'
+    /// phases).
+    pub training_frames: usize,
+    /// The scores of its drive alone, per method.
+    pub scores: Vec<MethodScores>,
+}
+
+/// Leave-one-driver-out evaluation of the attention layer, as Table I: for each drive, a gaze
+/// model is fitted on the study frames `records` of every other driver (in the phases of the
+/// drives; a driver without study frames is predicted by a model of all of them), the drive is predicted (whole-input normalization on its own frames), its
+/// attention analysed and scored against its truth. Returns each fold's scores and the scores
+/// of the counts summed over the folds. `progress(done, total)` is called after each fold.
+pub fn evaluate_drives_lodo(
+    records: &[FrameRecord],
+    markers: &MarkerSet,
+    zones: &ZoneSet,
+    drives: &[LabelledDrive],
+    model: &ValidGazeModelParams,
+    params: &AttentionParams,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(Vec<LodoFold>, Vec<MethodScores>), AttentionError> {
+    let hmm = ZoneHmm::new(zones, &params.hmm);
+    let phases: Vec<Phase> = drives
+        .iter()
+        .flat_map(|d| d.frames.iter().map(|f| f.phase))
+        .fold(Vec::new(), |mut v, p| {
+            if !v.contains(&p) {
+                v.push(p);
+            }
+            v
+        });
+    let mut total = Tally::new(zones);
+    let mut folds = Vec::with_capacity(drives.len());
+    for (k, drive) in drives.iter().enumerate() {
+        if drive.truth.labels.len() != drive.frames.len() {
+            return Err(AttentionError::InvalidParameter {
+                key: format!("truth of driver {}", drive.driver),
+                value: drive.truth.labels.len().to_string(),
+                reason: format!(
+                    "one label per frame is needed ({} frames)",
+                    drive.frames.len()
+                ),
+            });
+        }
+        let training: Vec<&FrameRecord> = records
+            .iter()
+            .filter(|r| r.driver != drive.driver && phases.contains(&r.phase))
+            .collect();
+        let fitted = model
+            .fit(training.iter().copied(), markers, &mut |_, _, _| {})
+            .map_err(|source| AttentionError::Study {
+                context: format!("fitting the model without driver {}", drive.driver),
+                source: Box::new(source),
+            })?;
+        let (attention, _) =
+            attend_drive(&fitted, zones, &hmm, params, &drive.driver, &drive.frames)?;
+        let mut fold = Tally::new(zones);
+        fold.add(zones, params, &attention, &drive.truth);
+        total.add(zones, params, &attention, &drive.truth);
+        folds.push(LodoFold {
+            driver: drive.driver.clone(),
+            frames: drive.frames.len(),
+            training_frames: training.len(),
+            scores: fold.finish(zones),
+        });
+        progress(k + 1, drives.len());
+    }
+    Ok((folds, total.finish(zones)))
 }
 
 /// The predictions of a model for frames of one recording, with whole-input normalization on
@@ -184,4 +385,71 @@ pub fn truth_glances_jsonl(zones: &ZoneSet, drive: &DriveRecording, truth: &Trut
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use gazemap_formats::{read_truth_frames_from, read_truth_glances_from};
+
+    use super::*;
+
+    /// The truth files written for a simulated drive read back into the truth the simulator
+    /// gave (zones per frame, glances with their kind), and a frame without a truth row is an
+    /// error naming it.
+    #[test]
+    fn truth_files_round_trip_to_the_drives_truth() {
+        let config = Config::from_toml_str(
+            "[drivers]\ncount = 2\nmale = 1\n[drive]\nduration_s = 60.0\n",
+            "test",
+        )
+        .unwrap();
+        let car = gazemap_study::simulator::car::Car::new(&config.car).unwrap();
+        let markers = car.markers().clone();
+        let zones = ZoneSet::from_markers(&markers).unwrap();
+        let drives: Vec<DriveRecording> = (0..2)
+            .map(|i| simulate_drive(&config, i).unwrap())
+            .collect();
+        let mut frames_csv = String::new();
+        let mut glances_jsonl = String::new();
+        for (k, d) in drives.iter().enumerate() {
+            let text = truth_frames_csv(&zones, d, &drive_truth(&zones, d));
+            frames_csv.push_str(if k == 0 {
+                &text
+            } else {
+                text.split_once('\n').unwrap().1
+            });
+            glances_jsonl.push_str(&truth_glances_jsonl(&zones, d, &drive_truth(&zones, d)));
+        }
+        let rows = read_truth_frames_from(Path::new("t.csv"), frames_csv.as_bytes()).unwrap();
+        let glances =
+            read_truth_glances_from(Path::new("g.jsonl"), glances_jsonl.as_bytes()).unwrap();
+        assert!(rows.skipped.is_empty() && glances.skipped.is_empty());
+        let all: Vec<FrameRecord> = drives.iter().flat_map(|d| d.frames.clone()).collect();
+        let joined = labelled_drives(&zones, all.clone(), &rows.records, &glances.records).unwrap();
+        assert_eq!(joined.len(), 2);
+        for (j, d) in joined.iter().zip(&drives) {
+            let want = drive_truth(&zones, d);
+            assert_eq!(j.driver, d.driver);
+            assert_eq!(j.truth.labels, want.labels);
+            assert_eq!(j.truth.glances.len(), want.glances.len());
+            for (a, b) in j.truth.glances.iter().zip(&want.glances) {
+                assert_eq!(a.glance.zone, b.glance.zone);
+                assert_eq!(a.glance.start_s, b.glance.start_s);
+                assert_eq!(a.glance.end_s, b.glance.end_s);
+                // Road glances are neither owl nor lizard in the files.
+                if a.glance.zone != zones.road() {
+                    assert_eq!(a.head_led, b.head_led);
+                }
+            }
+            assert!(want.labels.iter().any(|&z| z as usize != zones.road()));
+        }
+        let missing = &rows.records[1..];
+        let e = labelled_drives(&zones, all, missing, &glances.records).unwrap_err();
+        assert!(
+            matches!(&e, AttentionError::MissingTruth { driver, frame, .. } if driver == &drives[0].driver && *frame == rows.records[0].frame),
+            "{e}"
+        );
+    }
 }

@@ -68,6 +68,18 @@ pub enum AttentionError {
         /// The value found.
         time_s: f64,
     },
+    /// A frame of a drive has no row in the truth file.
+    #[error(
+        "driver {driver}, {phase}, frame {frame}: the truth file has no row for this frame (every frame of a drive needs one)"
+    )]
+    MissingTruth {
+        /// Driver.
+        driver: String,
+        /// Phase.
+        phase: Phase,
+        /// Frame index.
+        frame: u64,
+    },
     /// A parameter is out of range.
     #[error("attention parameter `{key}` = {value}: {reason}")]
     InvalidParameter {

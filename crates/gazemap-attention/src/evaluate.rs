@@ -354,6 +354,30 @@ impl Tally {
     }
 }
 
+/// The per-true-zone accuracy of one method as a Markdown list (`- zone: frames, top-1 / top-3`),
+/// zones without frames left out.
+pub fn per_zone_markdown(scores: &[MethodScores], method: Method) -> String {
+    scores
+        .iter()
+        .find(|s| s.method == method)
+        .map(|s| {
+            s.per_zone
+                .iter()
+                .filter(|z| z.frames > 0)
+                .map(|z| {
+                    format!(
+                        "- {}: {} frames, {:.1}% / {:.1}%\n",
+                        z.zone,
+                        z.frames,
+                        100.0 * z.top1,
+                        100.0 * z.top3
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// The attention table (Markdown): one row per method.
 pub fn table_markdown(scores: &[MethodScores]) -> String {
     let pct = |v: f64| {

@@ -143,7 +143,7 @@ pub fn read_labels_from(
     Ok(out)
 }
 
-fn csv_error(path: &Path, e: &csv::Error) -> FormatError {
+pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> FormatError {
     if let csv::ErrorKind::Io(io) = e.kind() {
         return FormatError::Io {
             path: path.to_path_buf(),

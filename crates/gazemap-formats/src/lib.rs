@@ -45,6 +45,7 @@ mod markers;
 mod pose_json;
 mod table;
 mod tag_map;
+mod truth;
 mod zones;
 
 pub use atomic::{
@@ -67,4 +68,8 @@ pub use labels::{
 pub use markers::{MARKERS_SCHEMA, Marker, MarkerGroup, MarkerSet, TableGroup};
 pub use table::{NumericTable, numeric_columns_from_reader, read_numeric_columns};
 pub use tag_map::{TAG_MAP_SCHEMA, TagMap, TagMapMarker};
+pub use truth::{
+    GlanceKind, TRUTH_FRAME_COLUMNS, TRUTH_FRAME_OPTIONAL, TruthFile, TruthFrame, TruthGlance,
+    read_truth_frames, read_truth_frames_from, read_truth_glances, read_truth_glances_from,
+};
 pub use zones::{ZONES_SCHEMA, ZoneRole, ZoneSpec, ZonesFile};

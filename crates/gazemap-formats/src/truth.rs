@@ -1,0 +1,374 @@
+//! The truth of a drive, as `gazemap simulate --drive` and `gazemap demo` write it and
+//! `gazemap evaluate-attention` reads it: `truth_frames.csv` (per frame the marker looked at
+//! or shifted toward, empty for the forward road) and `truth_glances.jsonl` (the true glances,
+//! each head-led `owl`, eye-led `lizard`, or a `road` glance). A hand-labelled real drive in
+//! these two files is scored the same way. Schema: `docs/formats.md`, *Drive truth*.
+
+use std::io::BufRead;
+use std::path::Path;
+
+use crate::FormatError;
+use crate::frames::Phase;
+
+/// The columns of a truth-frames file that are read (`time_s` and `zone` may be present and are
+/// not read: the zone of a frame is its marker's cell in the zone set of the evaluation).
+pub const TRUTH_FRAME_COLUMNS: [&str; 4] = ["driver", "phase", "frame", "marker"];
+
+/// The columns a truth-frames file may have beside [`TRUTH_FRAME_COLUMNS`].
+pub const TRUTH_FRAME_OPTIONAL: [&str; 2] = ["time_s", "zone"];
+
+/// What one frame of a drive shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthFrame {
+    /// Driver id.
+    pub driver: String,
+    /// Phase.
+    pub phase: Phase,
+    /// Frame index in the drive's frames CSV.
+    pub frame: u64,
+    /// The marker looked at (or shifted toward); `None` for the forward road.
+    pub marker: Option<u32>,
+}
+
+/// How a true glance was made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GlanceKind {
+    /// A glance at the forward road.
+    Road,
+    /// Head-led: the head turns with the eyes.
+    Owl,
+    /// Eye-led: mostly the eyes.
+    Lizard,
+}
+
+impl GlanceKind {
+    /// The name in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GlanceKind::Road => "road",
+            GlanceKind::Owl => "owl",
+            GlanceKind::Lizard => "lizard",
+        }
+    }
+}
+
+/// One true glance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthGlance {
+    /// Driver id.
+    pub driver: String,
+    /// The marker glanced at; `None` for the forward road.
+    pub marker: Option<u32>,
+    /// Start, s (the start of the move toward the area, ISO 15007).
+    pub start_s: f64,
+    /// End, s (the start of the move away).
+    pub end_s: f64,
+    /// How it was made.
+    pub kind: GlanceKind,
+}
+
+/// A truth file's records in file order and the malformed records skipped.
+#[derive(Debug)]
+pub struct TruthFile<T> {
+    /// The records, in file order.
+    pub records: Vec<T>,
+    /// One error per skipped record.
+    pub skipped: Vec<FormatError>,
+}
+
+fn open(path: &Path) -> Result<std::fs::File, FormatError> {
+    std::fs::File::open(path).map_err(|source| FormatError::Io {
+        path: path.to_path_buf(),
+        action: "cannot open",
+        source,
+    })
+}
+
+fn marker_id(s: &str) -> Result<Option<u32>, &'static str> {
+    match s {
+        "" => Ok(None),
+        t => t
+            .parse::<u32>()
+            .ok()
+            .filter(|&id| id > 0)
+            .map(Some)
+            .ok_or("a marker id is a positive integer (empty for the forward road)"),
+    }
+}
+
+/// Reads a truth-frames CSV. The header must have [`TRUTH_FRAME_COLUMNS`] (any order, the
+/// optional columns allowed); a record that does not parse is skipped and reported.
+pub fn read_truth_frames(path: &Path) -> Result<TruthFile<TruthFrame>, FormatError> {
+    read_truth_frames_from(path, open(path)?)
+}
+
+/// [`read_truth_frames`] from any reader (`path` names it in messages).
+pub fn read_truth_frames_from(
+    path: &Path,
+    reader: impl std::io::Read,
+) -> Result<TruthFile<TruthFrame>, FormatError> {
+    let mut csv = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(reader);
+    let header = csv
+        .headers()
+        .map_err(|e| crate::labels::csv_error(path, &e))?
+        .clone();
+    let index = crate::import::column_index(
+        path,
+        &header,
+        &TRUTH_FRAME_COLUMNS,
+        &TRUTH_FRAME_OPTIONAL,
+        false,
+    )?;
+    let mut out = TruthFile {
+        records: Vec::new(),
+        skipped: Vec::new(),
+    };
+    let mut record = csv::StringRecord::new();
+    loop {
+        match csv.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                let err = crate::labels::csv_error(path, &e);
+                if matches!(err, FormatError::Io { .. }) {
+                    return Err(err);
+                }
+                out.skipped.push(err);
+                continue;
+            }
+        }
+        let line = record.position().map_or(0, |p| p.line());
+        let field = |k: usize| record.get(index[k].unwrap_or(usize::MAX)).unwrap_or("");
+        let bad = |k: usize, reason: &str| FormatError::BadField {
+            path: path.to_path_buf(),
+            line,
+            column: TRUTH_FRAME_COLUMNS[k].to_owned(),
+            value: field(k).to_owned(),
+            reason: reason.to_owned(),
+        };
+        let parsed = (|| {
+            let driver = field(0);
+            if driver.is_empty() {
+                return Err(bad(0, "the driver id is empty"));
+            }
+            let phase: Phase = field(1).parse().map_err(|e: String| bad(1, &e))?;
+            let frame: u64 = field(2)
+                .parse()
+                .map_err(|_| bad(2, "not a non-negative integer"))?;
+            let marker = marker_id(field(3)).map_err(|e| bad(3, e))?;
+            Ok(TruthFrame {
+                driver: driver.to_owned(),
+                phase,
+                frame,
+                marker,
+            })
+        })();
+        match parsed {
+            Ok(r) => out.records.push(r),
+            Err(e) => out.skipped.push(e),
+        }
+    }
+    Ok(out)
+}
+
+/// Reads a truth-glances JSON Lines file: per line an object with `driver` (text), `marker`
+/// (a positive integer, or `null`/absent for the forward road), `start_s` and `end_s` (finite,
+/// `end_s > start_s`) and `kind` (`road`, `owl` or `lizard`); other keys are ignored. Blank lines
+/// are skipped; a malformed line is skipped and reported.
+pub fn read_truth_glances(path: &Path) -> Result<TruthFile<TruthGlance>, FormatError> {
+    read_truth_glances_from(path, std::io::BufReader::new(open(path)?))
+}
+
+/// [`read_truth_glances`] from any buffered reader (`path` names it in messages).
+pub fn read_truth_glances_from(
+    path: &Path,
+    reader: impl BufRead,
+) -> Result<TruthFile<TruthGlance>, FormatError> {
+    let mut out = TruthFile {
+        records: Vec::new(),
+        skipped: Vec::new(),
+    };
+    for (k, line) in reader.split(b'\n').enumerate() {
+        let line_no = k as u64 + 1;
+        let bytes = line.map_err(|source| FormatError::Io {
+            path: path.to_path_buf(),
+            action: "cannot read",
+            source,
+        })?;
+        let text = String::from_utf8_lossy(&bytes);
+        let text = text.trim();
+        if text.is_empty() {
+            continue;
+        }
+        match parse_glance(path, line_no, text) {
+            Ok(g) => out.records.push(g),
+            Err(e) => out.skipped.push(e),
+        }
+    }
+    Ok(out)
+}
+
+fn parse_glance(path: &Path, line: u64, text: &str) -> Result<TruthGlance, FormatError> {
+    let bad = |key: &str, value: &serde_json::Value, reason: &str| FormatError::BadField {
+        path: path.to_path_buf(),
+        line,
+        column: key.to_owned(),
+        value: value.to_string(),
+        reason: reason.to_owned(),
+    };
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| FormatError::CsvRecord {
+            path: path.to_path_buf(),
+            line,
+            message: format!("not a JSON object: {e}"),
+        })?;
+    let null = serde_json::Value::Null;
+    let get = |key: &str| value.get(key).unwrap_or(&null);
+    let driver = match get("driver") {
+        serde_json::Value::String(s) if !s.is_empty() => s.clone(),
+        v => return Err(bad("driver", v, "a non-empty text")),
+    };
+    let marker = match get("marker") {
+        serde_json::Value::Null => None,
+        v => Some(
+            v.as_u64()
+                .filter(|&id| id > 0 && id <= u64::from(u32::MAX))
+                .ok_or_else(|| {
+                    bad(
+                        "marker",
+                        v,
+                        "a marker id is a positive integer (null for the forward road)",
+                    )
+                })? as u32,
+        ),
+    };
+    let time = |key: &str| {
+        let v = get(key);
+        v.as_f64()
+            .filter(|t| t.is_finite())
+            .ok_or_else(|| bad(key, v, "a finite number of seconds"))
+    };
+    let start_s = time("start_s")?;
+    let end_s = time("end_s")?;
+    if end_s <= start_s {
+        return Err(bad(
+            "end_s",
+            get("end_s"),
+            "the glance must end after it starts",
+        ));
+    }
+    let kind = match get("kind").as_str() {
+        Some("road") => GlanceKind::Road,
+        Some("owl") => GlanceKind::Owl,
+        Some("lizard") => GlanceKind::Lizard,
+        _ => return Err(bad("kind", get("kind"), "one of road, owl, lizard")),
+    };
+    if (kind == GlanceKind::Road) != marker.is_none() {
+        return Err(bad(
+            "kind",
+            get("kind"),
+            "a road glance has no marker, an owl or lizard glance has one",
+        ));
+    }
+    Ok(TruthGlance {
+        driver,
+        marker,
+        start_s,
+        end_s,
+        kind,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truth_frames_are_read_and_bad_rows_skipped_with_their_line() {
+        let text = "driver,phase,frame,time_s,marker,zone\n\
+                    d01,driving,0,0,,forward road\n\
+                    d01,driving,1,0.033,14,rear-view mirror\n\
+                    d01,driving,2,0.067,0,x\n\
+                    d01,flying,3,0.1,,x\n\
+                    ,driving,4,0.13,,x\n";
+        let f = read_truth_frames_from(Path::new("t.csv"), text.as_bytes()).unwrap();
+        assert_eq!(
+            f.records,
+            vec![
+                TruthFrame {
+                    driver: "d01".into(),
+                    phase: Phase::Driving,
+                    frame: 0,
+                    marker: None
+                },
+                TruthFrame {
+                    driver: "d01".into(),
+                    phase: Phase::Driving,
+                    frame: 1,
+                    marker: Some(14)
+                },
+            ]
+        );
+        let msgs: Vec<String> = f.skipped.iter().map(|e| e.to_string()).collect();
+        assert_eq!(msgs.len(), 3, "{msgs:?}");
+        assert!(
+            msgs[0].contains("t.csv:4") && msgs[0].contains("marker"),
+            "{msgs:?}"
+        );
+        assert!(
+            msgs[1].contains("t.csv:5") && msgs[1].contains("flying"),
+            "{msgs:?}"
+        );
+        assert!(
+            msgs[2].contains("t.csv:6") && msgs[2].contains("driver"),
+            "{msgs:?}"
+        );
+    }
+
+    #[test]
+    fn a_truth_frames_header_without_the_marker_is_refused() {
+        let e = read_truth_frames_from(Path::new("t.csv"), "driver,phase,frame\n".as_bytes())
+            .unwrap_err();
+        assert!(e.to_string().contains("marker"), "{e}");
+    }
+
+    #[test]
+    fn truth_glances_are_read_and_bad_lines_skipped_with_their_line() {
+        let text = r#"{"driver":"d01","zone":"forward road","marker":null,"start_s":0,"end_s":2.5,"kind":"road"}
+{"driver":"d01","marker":14,"start_s":2.5,"end_s":3.1,"kind":"owl","task":"mirror"}
+
+{"driver":"d01","marker":19,"start_s":4,"end_s":3,"kind":"lizard"}
+{"driver":"d01","marker":19,"start_s":4,"end_s":5,"kind":"cat"}
+{"driver":"d01","start_s":4,"end_s":5,"kind":"lizard"}
+not json
+{"driver":"d02","marker":20,"start_s":1,"end_s":2,"kind":"lizard"}
+"#;
+        let f = read_truth_glances_from(Path::new("g.jsonl"), text.as_bytes()).unwrap();
+        let kinds: Vec<(Option<u32>, GlanceKind)> =
+            f.records.iter().map(|g| (g.marker, g.kind)).collect();
+        assert_eq!(
+            kinds,
+            vec![
+                (None, GlanceKind::Road),
+                (Some(14), GlanceKind::Owl),
+                (Some(20), GlanceKind::Lizard)
+            ]
+        );
+        assert_eq!(f.records[1].start_s, 2.5);
+        assert_eq!(f.records[1].end_s, 3.1);
+        let msgs: Vec<String> = f.skipped.iter().map(|e| e.to_string()).collect();
+        assert_eq!(msgs.len(), 4, "{msgs:?}");
+        for (m, line) in msgs
+            .iter()
+            .zip(["g.jsonl:4", "g.jsonl:5", "g.jsonl:6", "g.jsonl:7"])
+        {
+            assert!(m.contains(line), "{m} should name {line}");
+        }
+        assert!(msgs[0].contains("end after"), "{msgs:?}");
+        assert!(msgs[1].contains("cat"), "{msgs:?}");
+        assert!(msgs[2].contains("road glance"), "{msgs:?}");
+    }
+}
