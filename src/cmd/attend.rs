@@ -536,7 +536,7 @@ pub fn demo_attention(
     out: &Path,
     quick: bool,
 ) -> anyhow::Result<(Vec<PathBuf>, Vec<String>)> {
-    use gazemap_attention::drives::{evaluate_drives, truth_frames_csv, truth_glances_jsonl};
+    use gazemap_attention::drives::{evaluate_drives, truth_records};
     use gazemap_attention::evaluate::{per_zone_markdown, table_markdown};
     let zones = ZoneSet::from_markers(markers)?;
     let mut config = config.clone();
@@ -578,13 +578,14 @@ pub fn demo_attention(
     std::fs::create_dir_all(&data)
         .with_context(|| format!("cannot create the output directory {}", data.display()))?;
     gazemap_formats::write_frames(&data.join("frames.csv"), first.drive.frames.iter())?;
+    let (truth_frames, truth_glances) = truth_records(&zones, &first.drive, &first.truth);
     write_text_atomic(
         &data.join("truth_frames.csv"),
-        &truth_frames_csv(&zones, &first.drive, &first.truth),
+        &gazemap_formats::truth_frames_csv(&truth_frames),
     )?;
     write_text_atomic(
         &data.join("truth_glances.jsonl"),
-        &truth_glances_jsonl(&zones, &first.drive, &first.truth),
+        &gazemap_formats::truth_glances_jsonl(&truth_glances),
     )?;
     for name in ["frames.csv", "truth_frames.csv", "truth_glances.jsonl"] {
         written.push(data.join(name));
@@ -624,7 +625,7 @@ pub fn write_drives(
     markers: &MarkerSet,
     dir: &Path,
 ) -> anyhow::Result<Vec<PathBuf>> {
-    use gazemap_attention::drives::{drive_truth, truth_frames_csv, truth_glances_jsonl};
+    use gazemap_attention::drives::{drive_truth, truth_records};
     use gazemap_study::simulator::drive::simulate_drive;
     let zones = ZoneSet::from_markers(markers)?;
     let params = AttentionParams::default();
@@ -633,18 +634,14 @@ pub fn write_drives(
         .map(|i| simulate_drive(config, i))
         .collect::<Result<Vec<_>, _>>()
         .context("simulating the drives")?;
-    let mut frames_truth = String::new();
-    let mut glances = String::new();
+    let mut frames_truth = Vec::new();
+    let mut glances = Vec::new();
     let mut events = String::new();
-    for (k, d) in drives.iter().enumerate() {
+    for d in &drives {
         let truth = drive_truth(&zones, d);
-        let text = truth_frames_csv(&zones, d, &truth);
-        frames_truth.push_str(if k == 0 {
-            &text
-        } else {
-            text.split_once('\n').map_or("", |x| x.1)
-        });
-        glances.push_str(&truth_glances_jsonl(&zones, d, &truth));
+        let (f, g) = truth_records(&zones, d, &truth);
+        frames_truth.extend(f);
+        glances.extend(g);
         let times: Vec<f64> = d.frames.iter().map(|f| f.time_s).collect();
         let ends = gazemap_attention::glances::frame_ends(&times);
         let (_, ev, _) =
@@ -676,8 +673,8 @@ pub fn write_drives(
     .collect();
     write_together(|| -> anyhow::Result<()> {
         gazemap_formats::write_frames(&paths[0], drives.iter().flat_map(|d| d.frames.iter()))?;
-        write_text_atomic(&paths[1], &frames_truth)?;
-        write_text_atomic(&paths[2], &glances)?;
+        write_text_atomic(&paths[1], &gazemap_formats::truth_frames_csv(&frames_truth))?;
+        write_text_atomic(&paths[2], &gazemap_formats::truth_glances_jsonl(&glances))?;
         write_text_atomic(&paths[3], &events)?;
         Ok(())
     })?;

@@ -346,45 +346,49 @@ pub fn predict_whole<'a>(
     predictor.finish().map_err(study("predicting the frames"))
 }
 
-/// The truth per frame as CSV: `driver,phase,frame,time_s,marker,zone` (empty marker: the
-/// forward road).
-pub fn truth_frames_csv(zones: &ZoneSet, drive: &DriveRecording, truth: &Truth) -> String {
-    let mut s = String::from("driver,phase,frame,time_s,marker,zone\n");
-    for ((f, m), z) in drive.frames.iter().zip(&drive.truth).zip(&truth.labels) {
-        s.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            f.driver,
-            f.phase.as_str(),
-            f.frame,
-            f.time_s,
-            m.map(|m| m.to_string()).unwrap_or_default(),
-            zones.zones()[*z as usize].name
-        ));
-    }
-    s
-}
-
-/// The true glances as JSON Lines.
-pub fn truth_glances_jsonl(zones: &ZoneSet, drive: &DriveRecording, truth: &Truth) -> String {
-    let mut s = String::new();
-    for (g, t) in drive.glances.iter().zip(&truth.glances) {
-        s.push_str(
-            &serde_json::json!({
-                "driver": drive.driver,
-                "zone": zones.zones()[t.glance.zone].name,
-                "marker": g.marker,
-                "start_s": g.start_s,
-                "end_s": g.end_s,
-                "duration_s": g.end_s - g.start_s,
-                "kind": if g.marker.is_none() { "road" } else if g.head_led { "owl" } else { "lizard" },
-                "eyes_only": g.eyes_only,
-                "task": g.task,
-            })
-            .to_string(),
-        );
-        s.push('\n');
-    }
-    s
+/// The truth files' records of a simulated drive: per frame the marker looked at or shifted
+/// toward (with its zone's name in `zones`), and the true glances with how they were made —
+/// what `gazemap_formats::truth_frames_csv` and `truth_glances_jsonl` write.
+pub fn truth_records(
+    zones: &ZoneSet,
+    drive: &DriveRecording,
+    truth: &Truth,
+) -> (Vec<TruthFrame>, Vec<TruthGlance>) {
+    let name = |z: usize| Some(zones.zones()[z].name.clone());
+    let frames = drive
+        .frames
+        .iter()
+        .zip(&drive.truth)
+        .zip(&truth.labels)
+        .map(|((f, m), z)| TruthFrame {
+            driver: f.driver.clone(),
+            phase: f.phase,
+            frame: f.frame,
+            marker: *m,
+            time_s: Some(f.time_s),
+            zone: name(*z as usize),
+        })
+        .collect();
+    let glances = drive
+        .glances
+        .iter()
+        .zip(&truth.glances)
+        .map(|(g, t)| TruthGlance {
+            driver: drive.driver.clone(),
+            marker: g.marker,
+            start_s: g.start_s,
+            end_s: g.end_s,
+            kind: match (g.marker, g.head_led) {
+                (None, _) => GlanceKind::Road,
+                (Some(_), true) => GlanceKind::Owl,
+                (Some(_), false) => GlanceKind::Lizard,
+            },
+            zone: name(t.glance.zone),
+            eyes_only: Some(g.eyes_only),
+            task: Some(g.task),
+        })
+        .collect();
+    (frames, glances)
 }
 
 #[cfg(test)]
@@ -411,21 +415,19 @@ mod tests {
         let drives: Vec<DriveRecording> = (0..2)
             .map(|i| simulate_drive(&config, i).unwrap())
             .collect();
-        let mut frames_csv = String::new();
-        let mut glances_jsonl = String::new();
-        for (k, d) in drives.iter().enumerate() {
-            let text = truth_frames_csv(&zones, d, &drive_truth(&zones, d));
-            frames_csv.push_str(if k == 0 {
-                &text
-            } else {
-                text.split_once('\n').unwrap().1
-            });
-            glances_jsonl.push_str(&truth_glances_jsonl(&zones, d, &drive_truth(&zones, d)));
+        let (mut frames, mut glances) = (Vec::new(), Vec::new());
+        for d in &drives {
+            let (f, g) = truth_records(&zones, d, &drive_truth(&zones, d));
+            frames.extend(f);
+            glances.extend(g);
         }
+        let frames_csv = gazemap_formats::truth_frames_csv(&frames);
+        let glances_jsonl = gazemap_formats::truth_glances_jsonl(&glances);
         let rows = read_truth_frames_from(Path::new("t.csv"), frames_csv.as_bytes()).unwrap();
         let glances =
             read_truth_glances_from(Path::new("g.jsonl"), glances_jsonl.as_bytes()).unwrap();
         assert!(rows.skipped.is_empty() && glances.skipped.is_empty());
+        assert_eq!(rows.records, frames);
         let all: Vec<FrameRecord> = drives.iter().flat_map(|d| d.frames.clone()).collect();
         let joined = labelled_drives(&zones, all.clone(), &rows.records, &glances.records).unwrap();
         assert_eq!(joined.len(), 2);

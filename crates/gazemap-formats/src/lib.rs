@@ -71,5 +71,6 @@ pub use tag_map::{TAG_MAP_SCHEMA, TagMap, TagMapMarker};
 pub use truth::{
     GlanceKind, TRUTH_FRAME_COLUMNS, TRUTH_FRAME_OPTIONAL, TruthFile, TruthFrame, TruthGlance,
     read_truth_frames, read_truth_frames_from, read_truth_glances, read_truth_glances_from,
+    truth_frames_csv, truth_glances_jsonl,
 };
 pub use zones::{ZONES_SCHEMA, ZoneRole, ZoneSpec, ZonesFile};

@@ -28,6 +28,10 @@ pub struct TruthFrame {
     pub frame: u64,
     /// The marker looked at (or shifted toward); `None` for the forward road.
     pub marker: Option<u32>,
+    /// Time of the frame, s, when the file has it (informative).
+    pub time_s: Option<f64>,
+    /// The zone's name, when the file has it (informative: the evaluation maps the marker).
+    pub zone: Option<String>,
 }
 
 /// How a true glance was made.
@@ -65,6 +69,12 @@ pub struct TruthGlance {
     pub end_s: f64,
     /// How it was made.
     pub kind: GlanceKind,
+    /// The zone's name, when the file has it (informative).
+    pub zone: Option<String>,
+    /// Whether the eyes alone made the shift (the head did not turn), when known.
+    pub eyes_only: Option<bool>,
+    /// Whether the glance belongs to a secondary task, when known.
+    pub task: Option<bool>,
 }
 
 /// A truth file's records in file order and the malformed records skipped.
@@ -159,11 +169,30 @@ pub fn read_truth_frames_from(
                 .parse()
                 .map_err(|_| bad(2, "not a non-negative integer"))?;
             let marker = marker_id(field(3)).map_err(|e| bad(3, e))?;
+            let optional = |k: usize| {
+                record
+                    .get(index[TRUTH_FRAME_COLUMNS.len() + k].unwrap_or(usize::MAX))
+                    .filter(|v| !v.is_empty())
+            };
+            let time_s = match optional(0) {
+                None => None,
+                Some(t) => Some(t.parse::<f64>().ok().filter(|t| t.is_finite()).ok_or_else(
+                    || FormatError::BadField {
+                        path: path.to_path_buf(),
+                        line,
+                        column: TRUTH_FRAME_OPTIONAL[0].to_owned(),
+                        value: t.to_owned(),
+                        reason: "not a finite number".to_owned(),
+                    },
+                )?),
+            };
             Ok(TruthFrame {
                 driver: driver.to_owned(),
                 phase,
                 frame,
                 marker,
+                time_s,
+                zone: optional(1).map(str::to_owned),
             })
         })();
         match parsed {
@@ -273,18 +302,131 @@ fn parse_glance(path: &Path, line: u64, text: &str) -> Result<TruthGlance, Forma
             "a road glance has no marker, an owl or lizard glance has one",
         ));
     }
+    let flag = |key: &str| match get(key) {
+        serde_json::Value::Null => Ok(None),
+        serde_json::Value::Bool(b) => Ok(Some(*b)),
+        v => Err(bad(key, v, "true or false")),
+    };
     Ok(TruthGlance {
         driver,
         marker,
         start_s,
         end_s,
         kind,
+        zone: get("zone").as_str().map(str::to_owned),
+        eyes_only: flag("eyes_only")?,
+        task: flag("task")?,
     })
+}
+
+/// The text of a truth-frames CSV (`driver,phase,frame,time_s,marker,zone`), which
+/// [`read_truth_frames`] reads back.
+pub fn truth_frames_csv<'a>(rows: impl IntoIterator<Item = &'a TruthFrame>) -> String {
+    let mut s = String::from("driver,phase,frame,time_s,marker,zone\n");
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            r.driver,
+            r.phase.as_str(),
+            r.frame,
+            r.time_s.map(|t| t.to_string()).unwrap_or_default(),
+            r.marker.map(|m| m.to_string()).unwrap_or_default(),
+            r.zone.as_deref().unwrap_or("")
+        ));
+    }
+    s
+}
+
+/// The text of a truth-glances JSON Lines file (with `duration_s` for readers), which
+/// [`read_truth_glances`] reads back.
+pub fn truth_glances_jsonl<'a>(glances: impl IntoIterator<Item = &'a TruthGlance>) -> String {
+    let mut s = String::new();
+    for g in glances {
+        let mut line = serde_json::json!({
+            "driver": g.driver,
+            "marker": g.marker,
+            "start_s": g.start_s,
+            "end_s": g.end_s,
+            "duration_s": g.end_s - g.start_s,
+            "kind": g.kind.as_str(),
+        });
+        if let Some(z) = &g.zone {
+            line["zone"] = z.as_str().into();
+        }
+        if let Some(e) = g.eyes_only {
+            line["eyes_only"] = e.into();
+        }
+        if let Some(t) = g.task {
+            line["task"] = t.into();
+        }
+        s.push_str(&line.to_string());
+        s.push('\n');
+    }
+    s
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn written_truth_reads_back_as_written() {
+        let frames = vec![
+            TruthFrame {
+                driver: "d01".into(),
+                phase: Phase::Driving,
+                frame: 3,
+                marker: Some(20),
+                time_s: Some(0.1),
+                zone: Some("infotainment".into()),
+            },
+            TruthFrame {
+                driver: "d02".into(),
+                phase: Phase::Driving,
+                frame: 4,
+                marker: None,
+                time_s: None,
+                zone: None,
+            },
+        ];
+        let text = truth_frames_csv(&frames);
+        let back = read_truth_frames_from(Path::new("t.csv"), text.as_bytes()).unwrap();
+        assert!(back.skipped.is_empty());
+        assert_eq!(back.records, frames);
+        let glances = vec![
+            TruthGlance {
+                driver: "d01".into(),
+                marker: Some(20),
+                start_s: 1.25,
+                end_s: 2.0 / 3.0,
+                kind: GlanceKind::Lizard,
+                zone: Some("infotainment".into()),
+                eyes_only: Some(true),
+                task: Some(false),
+            },
+            TruthGlance {
+                driver: "d01".into(),
+                marker: None,
+                start_s: 0.0,
+                end_s: 0.1,
+                kind: GlanceKind::Road,
+                zone: None,
+                eyes_only: None,
+                task: None,
+            },
+        ];
+        // The first glance ends before it starts: written as given, refused on reading.
+        let text = truth_glances_jsonl(&glances);
+        let back = read_truth_glances_from(Path::new("g.jsonl"), text.as_bytes()).unwrap();
+        assert_eq!(back.skipped.len(), 1);
+        assert_eq!(back.records, glances[1..]);
+        let mut ok = glances.clone();
+        ok[0].end_s = 1.25 + 2.0 / 3.0;
+        let back =
+            read_truth_glances_from(Path::new("g.jsonl"), truth_glances_jsonl(&ok).as_bytes())
+                .unwrap();
+        assert_eq!(back.records, ok);
+    }
 
     #[test]
     fn truth_frames_are_read_and_bad_rows_skipped_with_their_line() {
@@ -302,13 +444,17 @@ mod tests {
                     driver: "d01".into(),
                     phase: Phase::Driving,
                     frame: 0,
-                    marker: None
+                    marker: None,
+                    time_s: Some(0.0),
+                    zone: Some("forward road".into()),
                 },
                 TruthFrame {
                     driver: "d01".into(),
                     phase: Phase::Driving,
                     frame: 1,
-                    marker: Some(14)
+                    marker: Some(14),
+                    time_s: Some(0.033),
+                    zone: Some("rear-view mirror".into()),
                 },
             ]
         );
@@ -338,7 +484,7 @@ mod tests {
     #[test]
     fn truth_glances_are_read_and_bad_lines_skipped_with_their_line() {
         let text = r#"{"driver":"d01","zone":"forward road","marker":null,"start_s":0,"end_s":2.5,"kind":"road"}
-{"driver":"d01","marker":14,"start_s":2.5,"end_s":3.1,"kind":"owl","task":"mirror"}
+{"driver":"d01","marker":14,"start_s":2.5,"end_s":3.1,"kind":"owl","task":false}
 
 {"driver":"d01","marker":19,"start_s":4,"end_s":3,"kind":"lizard"}
 {"driver":"d01","marker":19,"start_s":4,"end_s":5,"kind":"cat"}
