@@ -65,38 +65,17 @@ pub fn read_labels_from(
     path: &Path,
     reader: impl std::io::Read,
 ) -> Result<LabelsFile, FormatError> {
-    let mut csv = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(reader);
-    let header = csv.headers().map_err(|e| csv_error(path, &e))?.clone();
-    let index = crate::import::column_index(path, &header, &LABEL_COLUMNS, &[], false)?;
-    let mut out = LabelsFile::default();
     let mut seen = HashMap::new();
-    let mut record = csv::StringRecord::new();
-    loop {
-        match csv.read_record(&mut record) {
-            Ok(false) => break,
-            Ok(true) => {}
-            Err(e) => {
-                let err = csv_error(path, &e);
-                if matches!(err, FormatError::Io { .. }) {
-                    return Err(err);
-                }
-                out.skipped.push(err);
-                continue;
-            }
-        }
-        let line = record.position().map_or(0, |p| p.line());
-        let field = |k: usize| record.get(index[k].unwrap_or(usize::MAX)).unwrap_or("");
-        let bad = |k: usize, reason: &str| FormatError::BadField {
-            path: path.to_path_buf(),
-            line,
-            column: LABEL_COLUMNS[k].to_owned(),
-            value: field(k).to_owned(),
-            reason: reason.to_owned(),
-        };
-        let parsed = (|| {
+    let (labels, skipped) =
+        read_csv_records(path, reader, &LABEL_COLUMNS, &[], |record, index, line| {
+            let field = |k: usize| record.get(index[k].unwrap_or(usize::MAX)).unwrap_or("");
+            let bad = |k: usize, reason: &str| FormatError::BadField {
+                path: path.to_path_buf(),
+                line,
+                column: LABEL_COLUMNS[k].to_owned(),
+                value: field(k).to_owned(),
+                reason: reason.to_owned(),
+            };
             let video_frame: u64 = field(0)
                 .parse()
                 .map_err(|_| bad(0, "not a non-negative integer"))?;
@@ -134,16 +113,52 @@ pub fn read_labels_from(
                 time_s,
                 target,
             })
-        })();
-        match parsed {
-            Ok(label) => out.labels.push(label),
-            Err(e) => out.skipped.push(e),
-        }
-    }
-    Ok(out)
+        })?;
+    Ok(LabelsFile { labels, skipped })
 }
 
-pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> FormatError {
+/// Reads the records of a CSV whose header has the `required` columns (and may have the
+/// `optional` ones, any order, nothing else): each record goes to `parse` with the columns'
+/// positions (required, then optional; `None` for an absent optional column) and its line.
+/// A record that does not parse is skipped and its error kept; a read failure ends the read.
+pub(crate) fn read_csv_records<T>(
+    path: &Path,
+    reader: impl std::io::Read,
+    required: &[&str],
+    optional: &[&str],
+    mut parse: impl FnMut(&csv::StringRecord, &[Option<usize>], u64) -> Result<T, FormatError>,
+) -> Result<(Vec<T>, Vec<FormatError>), FormatError> {
+    let mut csv = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(reader);
+    let header = csv.headers().map_err(|e| csv_error(path, &e))?.clone();
+    let index = crate::import::column_index(path, &header, required, optional, false)?;
+    let (mut records, mut skipped) = (Vec::new(), Vec::new());
+    let mut record = csv::StringRecord::new();
+    loop {
+        match csv.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                let err = csv_error(path, &e);
+                if matches!(err, FormatError::Io { .. }) {
+                    return Err(err);
+                }
+                skipped.push(err);
+                continue;
+            }
+        }
+        let line = record.position().map_or(0, |p| p.line());
+        match parse(&record, &index, line) {
+            Ok(r) => records.push(r),
+            Err(e) => skipped.push(e),
+        }
+    }
+    Ok((records, skipped))
+}
+
+fn csv_error(path: &Path, e: &csv::Error) -> FormatError {
     if let csv::ErrorKind::Io(io) = e.kind() {
         return FormatError::Io {
             path: path.to_path_buf(),

@@ -117,49 +117,28 @@ pub fn read_truth_frames_from(
     path: &Path,
     reader: impl std::io::Read,
 ) -> Result<TruthFile<TruthFrame>, FormatError> {
-    let mut csv = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(reader);
-    let header = csv
-        .headers()
-        .map_err(|e| crate::labels::csv_error(path, &e))?
-        .clone();
-    let index = crate::import::column_index(
+    let (records, skipped) = crate::labels::read_csv_records(
         path,
-        &header,
+        reader,
         &TRUTH_FRAME_COLUMNS,
         &TRUTH_FRAME_OPTIONAL,
-        false,
-    )?;
-    let mut out = TruthFile {
-        records: Vec::new(),
-        skipped: Vec::new(),
-    };
-    let mut record = csv::StringRecord::new();
-    loop {
-        match csv.read_record(&mut record) {
-            Ok(false) => break,
-            Ok(true) => {}
-            Err(e) => {
-                let err = crate::labels::csv_error(path, &e);
-                if matches!(err, FormatError::Io { .. }) {
-                    return Err(err);
-                }
-                out.skipped.push(err);
-                continue;
-            }
-        }
-        let line = record.position().map_or(0, |p| p.line());
-        let field = |k: usize| record.get(index[k].unwrap_or(usize::MAX)).unwrap_or("");
-        let bad = |k: usize, reason: &str| FormatError::BadField {
-            path: path.to_path_buf(),
-            line,
-            column: TRUTH_FRAME_COLUMNS[k].to_owned(),
-            value: field(k).to_owned(),
-            reason: reason.to_owned(),
-        };
-        let parsed = (|| {
+        |record, index, line| {
+            let field = |k: usize| record.get(index[k].unwrap_or(usize::MAX)).unwrap_or("");
+            let column = |k: usize| {
+                TRUTH_FRAME_COLUMNS
+                    .iter()
+                    .chain(&TRUTH_FRAME_OPTIONAL)
+                    .nth(k)
+                    .copied()
+                    .unwrap_or_default()
+            };
+            let bad = |k: usize, reason: &str| FormatError::BadField {
+                path: path.to_path_buf(),
+                line,
+                column: column(k).to_owned(),
+                value: field(k).to_owned(),
+                reason: reason.to_owned(),
+            };
             let driver = field(0);
             if driver.is_empty() {
                 return Err(bad(0, "the driver id is empty"));
@@ -169,38 +148,27 @@ pub fn read_truth_frames_from(
                 .parse()
                 .map_err(|_| bad(2, "not a non-negative integer"))?;
             let marker = marker_id(field(3)).map_err(|e| bad(3, e))?;
-            let optional = |k: usize| {
-                record
-                    .get(index[TRUTH_FRAME_COLUMNS.len() + k].unwrap_or(usize::MAX))
-                    .filter(|v| !v.is_empty())
+            let time_s = match field(4) {
+                "" => None,
+                t => Some(
+                    t.parse::<f64>()
+                        .ok()
+                        .filter(|t| t.is_finite())
+                        .ok_or_else(|| bad(4, "not a finite number"))?,
+                ),
             };
-            let time_s = match optional(0) {
-                None => None,
-                Some(t) => Some(t.parse::<f64>().ok().filter(|t| t.is_finite()).ok_or_else(
-                    || FormatError::BadField {
-                        path: path.to_path_buf(),
-                        line,
-                        column: TRUTH_FRAME_OPTIONAL[0].to_owned(),
-                        value: t.to_owned(),
-                        reason: "not a finite number".to_owned(),
-                    },
-                )?),
-            };
+            let zone = Some(field(5)).filter(|z| !z.is_empty()).map(str::to_owned);
             Ok(TruthFrame {
                 driver: driver.to_owned(),
                 phase,
                 frame,
                 marker,
                 time_s,
-                zone: optional(1).map(str::to_owned),
+                zone,
             })
-        })();
-        match parsed {
-            Ok(r) => out.records.push(r),
-            Err(e) => out.skipped.push(e),
-        }
-    }
-    Ok(out)
+        },
+    )?;
+    Ok(TruthFile { records, skipped })
 }
 
 /// Reads a truth-glances JSON Lines file: per line an object with `driver` (text), `marker`
