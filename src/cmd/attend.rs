@@ -70,13 +70,13 @@ pub struct AttendArgs {
     #[arg(long, value_name = "JSON")]
     pub zones: Option<PathBuf>,
     /// offline (smoother, sampled paths) or stream (causal filter, running normalization).
-    #[arg(long, value_enum, default_value = "offline")]
+    #[arg(long, value_enum, default_value_t = AttendMode::default())]
     pub mode: AttendMode,
     /// Output directory, or `-` for JSON Lines on standard output.
     #[arg(long, value_name = "DIR|-")]
     pub out: PathBuf,
     /// Format of the per-frame records in DIR.
-    #[arg(long, value_enum, default_value = "jsonl")]
+    #[arg(long, value_enum, default_value_t = FramesFormat::default())]
     pub format: FramesFormat,
     /// Seed of the path sampling.
     #[arg(long, value_name = "N", default_value_t = AttentionParams::default().seed)]
@@ -137,18 +137,20 @@ impl RuleArgs {
 }
 
 /// `--mode`.
-#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, ValueEnum, PartialEq, Eq)]
 pub enum AttendMode {
     /// Whole recordings: smoother and sampled paths.
+    #[default]
     Offline,
     /// Live streams: causal filter.
     Stream,
 }
 
 /// `--format`.
-#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, ValueEnum, PartialEq, Eq)]
 pub enum FramesFormat {
     /// JSON Lines.
+    #[default]
     Jsonl,
     /// CSV (one column per zone).
     Csv,

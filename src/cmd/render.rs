@@ -36,9 +36,10 @@ use crate::cmd::args::{RegionArg, flag_of};
 use crate::exit::UsageError;
 
 /// The surface the gaze is mapped onto.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum)]
 pub enum SurfaceArg {
     /// A sphere around the head (radius --distance-m, else the target's distance, else 1 m).
+    #[default]
     Sphere,
     /// The windshield plane fitted to the windshield markers (needs --markers).
     Windshield,
@@ -91,7 +92,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "JSON")]
     pub markers: Option<PathBuf>,
     /// Surface the gaze lands on.
-    #[arg(long, value_enum, default_value = "sphere")]
+    #[arg(long, value_enum, default_value_t = SurfaceArg::default())]
     pub surface: SurfaceArg,
     /// Sphere radius, metres (default: the target marker's distance for labelled frames, else 1 m).
     #[arg(long, value_name = "D")]
