@@ -109,7 +109,8 @@ impl LabelledDrive {
     }
 }
 
-/// The drives of `frames` (grouped by driver and phase, in order of first appearance) joined
+/// The drives of `frames` (one per driver, in order of first appearance; a driver with frames in
+/// two phases is an error, since the true glances name the driver only) joined
 /// with their truth files' records: every frame needs a truth row (driver, phase, frame), and a
 /// driver's true glances are those of `glances` with its id. A marker is mapped to its cell's
 /// zone in `zones`, an empty marker to the forward road.
@@ -128,6 +129,16 @@ pub fn labelled_drives(
     for f in frames {
         let key = (f.driver.clone(), f.phase);
         if !grouped.contains_key(&key) {
+            // The true glances carry no phase: one drive per driver.
+            if let Some((_, other)) = order.iter().find(|(d, _)| *d == f.driver) {
+                return Err(AttentionError::InvalidParameter {
+                    key: format!("drive frames of driver {}", f.driver),
+                    value: format!("{other} and {}", f.phase),
+                    reason:
+                        "one drive (one phase) per driver: the true glances name the driver only"
+                            .to_owned(),
+                });
+            }
             order.push(key.clone());
         }
         grouped.entry(key).or_default().push(f);
