@@ -4,61 +4,24 @@
 //! message and no output.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::{gazemap, path, stderr};
 
 /// A small study (3 drivers, each marker once) and a model trained on it, once.
 fn fixture() -> &'static (tempfile::TempDir, PathBuf) {
     static DATA: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     DATA.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let config = dir.path().join("small.toml");
-        std::fs::write(
-            &config,
+        let dir = support::simulate_small(
             "[study]\nlooks_per_marker = 1\n[drivers]\ncount = 3\nmale = 2\n",
-        )
-        .unwrap();
-        let o = gazemap(&[
-            "simulate",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            dir.path().to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        let model = dir.path().join("gaze.model");
-        let o = gazemap(&[
-            "train",
-            "--frames",
-            dir.path().join("frames.csv").to_str().unwrap(),
-            "--markers",
-            dir.path().join("markers.json").to_str().unwrap(),
-            "--inducing",
-            "16",
-            "--search-frames",
-            "500",
-            "--out",
-            model.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+            &[],
+        );
+        let model = support::train_small(dir.path(), 500);
         (dir, model)
     })
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// The first `n` frames of d01's driving phase, as a frames CSV.

@@ -5,45 +5,20 @@
 //! clear message and no output.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod support;
+use support::{gazemap, path, stderr};
 
 /// A small study (3 drivers, each marker once) with a 40 s drive per driver, once.
 fn fixture() -> &'static tempfile::TempDir {
     static DATA: OnceLock<tempfile::TempDir> = OnceLock::new();
     DATA.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let config = dir.path().join("small.toml");
-        std::fs::write(
-            &config,
+        support::simulate_small(
             "[study]\nlooks_per_marker = 1\n[drivers]\ncount = 3\nmale = 2\n[drive]\nduration_s = 40.0\n",
+            &["--drive"],
         )
-        .unwrap();
-        let o = gazemap(&[
-            "simulate",
-            "--config",
-            path(&config),
-            "--drive",
-            "--out",
-            path(dir.path()),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        dir
     })
 }
 

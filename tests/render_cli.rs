@@ -5,19 +5,11 @@
 //! 2, a clear message, nothing written.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::{gazemap, stderr};
 
 fn example(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -32,38 +24,13 @@ fn example(name: &str) -> String {
 fn fixture() -> &'static (tempfile::TempDir, PathBuf, PathBuf, PathBuf) {
     static DATA: OnceLock<(tempfile::TempDir, PathBuf, PathBuf, PathBuf)> = OnceLock::new();
     DATA.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let config = dir.path().join("small.toml");
-        std::fs::write(
-            &config,
+        let dir = support::simulate_small(
             "[study]\nlooks_per_marker = 1\n[drivers]\ncount = 2\nmale = 1\n",
-        )
-        .unwrap();
-        let o = gazemap(&[
-            "simulate",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            dir.path().to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+            &[],
+        );
         let frames = dir.path().join("frames.csv");
         let markers = dir.path().join("markers.json");
-        let model = dir.path().join("gaze.model");
-        let o = gazemap(&[
-            "train",
-            "--frames",
-            frames.to_str().unwrap(),
-            "--markers",
-            markers.to_str().unwrap(),
-            "--inducing",
-            "16",
-            "--search-frames",
-            "600",
-            "--out",
-            model.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let model = support::train_small(dir.path(), 600);
         (dir, frames, markers, model)
     })
 }
