@@ -595,7 +595,7 @@ pub fn demo_attention(
     let table = table_markdown(&scores);
     let names: Vec<&str> = folds.iter().map(|f| f.drive.driver.as_str()).collect();
     let md = format!(
-        "# Attention on simulated drives\n\nHeld-out drivers: {} drive(s) of {:.0} s ({}), predicted by a model fitted on the other drivers' study frames; glances and events against the drives' truth (docs/attention.md).\n\n{table}\nPer true zone (top-1 / top-3, smoother):\n\n{}",
+        "# Attention on simulated drives\n\nHeld-out drivers: {} drive(s) of {:.0} s ({}), predicted by one model fitted on the other drivers' study frames; glances and events against the drives' truth (docs/attention.md). The full leave-one-driver-out over every driver, one model per held-out driver, is `gazemap evaluate-attention`.\n\n{table}\nPer true zone (top-1 / top-3, smoother):\n\n{}",
         folds.len(),
         duration_s,
         names.join(", "),
