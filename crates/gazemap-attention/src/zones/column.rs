@@ -14,7 +14,9 @@
 //! window's start and the last at its end; the ties in order within the window). A chain that
 //! passes is the one gift wrapping would find (up to cells of zero width), so the masses are the
 //! walk's; where a link fails, the links before it are kept and gift wrapping goes on from the
-//! last of them (from scratch when the first vertex is not the support at the window's start). Both then share the same walk of the
+//! last of them. Where the first vertex is not the support at the window's start any more, the
+//! support is taken as the new first vertex (the links before it dropped when it is further on
+//! in the chain, else put in front of it) and verified as the others. Both then share the same walk of the
 //! chain (cut-off arcs and CDF differences), so a replayed column equals the walked one
 //! (tested, `a_replayed_chain_gives_the_walks_masses`).
 
@@ -67,6 +69,9 @@ pub(crate) struct ColumnScratch {
     pub(super) repairs: usize,
     /// Gift wrapping in every column (the tests' comparison).
     pub(super) no_replay: bool,
+    /// Replayed columns whose chain began at another vertex (the window's start passed a
+    /// tie; a counter of the tests).
+    pub(super) restarts: usize,
 }
 
 impl ColumnScratch {
@@ -209,7 +214,9 @@ impl Columns<'_> {
         let found = if s.no_replay || s.chain.is_empty() {
             Replay::Wrap
         } else {
-            replay(&at, &s.q, &mut s.chain)
+            let (found, restarted) = replay(&at, &s.q, &mut s.chain);
+            s.restarts += usize::from(restarted);
+            found
         };
         match found {
             Replay::Done => s.replays += 1,
@@ -408,19 +415,43 @@ enum Replay {
     Done,
     /// Its verified start is (the chain is cut after it): gift wrapping goes on from there.
     Extend,
-    /// Its first vertex is not the support at the window's start.
+    /// No chain to replay (a frame's first column, or replay off): gift wrapping.
     Wrap,
 }
 
 /// Re-derives the ties of `chain` from this column's `q` and verifies, link by link, that it is
 /// still the hull's chain of the window (the module's doc). The links verified hold this
-/// column's ties; the chain is cut after the last of them.
-fn replay(at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) -> Replay {
+/// column's ties; the chain is cut after the last of them. Also returns whether the chain's
+/// first vertex changed.
+fn replay(at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) -> (Replay, bool) {
     let (fs, fe) = (at.fs, at.fe);
     let dot = |f: [f64; 2], p: [f64; 2]| f[0] * p[0] + f[1] * p[1];
     let s0 = dot(fs, q[chain[0].marker]);
-    if q.iter().any(|&p| dot(fs, p) > s0) {
-        return Replay::Wrap;
+    let (mut start, mut best) = (chain[0].marker, s0);
+    for (k, &p) in q.iter().enumerate() {
+        let c = dot(fs, p);
+        if c > best {
+            (start, best) = (k, c);
+        }
+    }
+    let restarted = start != chain[0].marker;
+    if restarted {
+        // The window's start has passed a tie: its support is a vertex further on in the chain
+        // (the links before it are dropped) or one before it (put in front); the links are
+        // then verified as any others.
+        match chain.iter().position(|l| l.marker == start) {
+            Some(at) => {
+                chain.drain(..at);
+            }
+            None => chain.insert(
+                0,
+                Link {
+                    marker: start,
+                    p: 0.0,
+                    f: fs,
+                },
+            ),
+        }
     }
     chain[0].p = 0.0;
     chain[0].f = fs;
@@ -438,14 +469,14 @@ fn replay(at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) -> Replay {
         }
         if bad {
             chain.truncate(a);
-            return Replay::Extend;
+            return (Replay::Extend, restarted);
         }
         let n = [c[1], -c[0]];
         let p = at.rel(n);
         if !(p >= p_at && p < at.p_end) {
             // A hull edge whose tie is beyond the window: the chain ends before it.
             chain.truncate(a);
-            return Replay::Done;
+            return (Replay::Done, restarted);
         }
         chain[a].p = p;
         chain[a].f = n;
@@ -454,11 +485,12 @@ fn replay(at: &At, q: &[[f64; 2]], chain: &mut Vec<Link>) -> Replay {
     // The last vertex must own the window's end (else the chain goes on).
     let last = chain[chain.len() - 1].marker;
     let s1 = dot(fe, q[last]);
-    if q.iter().any(|&p| dot(fe, p) > s1) {
+    let found = if q.iter().any(|&p| dot(fe, p) > s1) {
         Replay::Extend
     } else {
         Replay::Done
-    }
+    };
+    (found, restarted)
 }
 
 #[cfg(test)]

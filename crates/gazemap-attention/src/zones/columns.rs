@@ -876,9 +876,12 @@ mod tests {
             }
             let (walks, replayed, repaired) = work.chain_counters();
             assert_eq!(walked.chain_counters().1 + walked.chain_counters().2, 0);
+            // The chains' new first vertices (the window's start past a tie) taken from the
+            // chain before, not wrapped again.
             assert!(
-                replayed > walks && repaired > 0,
-                "{walks} walks, {replayed} replays, {repaired} repairs"
+                replayed > walks && repaired > 0 && work.scratch.restarts > walks,
+                "{walks} walks, {replayed} replays, {repaired} repairs, {} restarts",
+                work.scratch.restarts
             );
             replays += replayed;
         }
