@@ -22,6 +22,9 @@
 
 use std::f64::consts::PI;
 
+/// 1/(2π).
+const FRAC_1_2PI: f64 = 0.5 * std::f64::consts::FRAC_1_PI;
+
 use gazemap_study::GazeDistribution;
 use nalgebra::Vector3;
 
@@ -45,6 +48,8 @@ pub(super) struct Columns<'a> {
     pub(super) window: ((f64, f64), (f64, f64)),
     /// Half-width of the window in (conditional) σφ.
     pub(super) half: f64,
+    /// (sin, cos) of μθ: a column's θ = μθ + σθu by the sum formulas.
+    pub(super) theta_sc: (f64, f64),
 }
 
 /// One vertex of a column's chain: the marker, and where its cone begins (the pseudo-angle
@@ -106,11 +111,11 @@ struct Walk<'o> {
     zone: usize,
     cdf: f64,
     out: &'o mut [f64],
-    /// φ at the window's start, μφ, σφ.
+    /// φ at the window's start, μφ, 1/σφ.
     phi_start: f64,
     mean: f64,
-    sd: f64,
-    /// √D11, √D22 (f = D^{1/2} e).
+    inv_sd: f64,
+    /// 1/√D11, 1/√D22 (e ∝ D^{−1/2} f).
     k: (f64, f64),
 }
 
@@ -122,9 +127,9 @@ impl Walk<'_> {
             self.zone = z;
         } else if z != self.zone {
             // φ of e ∝ D^{−1/2} f, unwrapped into the window (narrower than 2π).
-            let a = atan2_fast(f[1] / self.k.1, f[0] / self.k.0);
-            let phi = a + 2.0 * PI * ((self.phi_start - 1e-9 - a) / (2.0 * PI)).ceil();
-            let c = normal_cdf((phi - self.mean) / self.sd);
+            let a = atan2_fast(f[1] * self.k.1, f[0] * self.k.0);
+            let phi = a + 2.0 * PI * ((self.phi_start - 1e-9 - a) * FRAC_1_2PI).ceil();
+            let c = normal_cdf((phi - self.mean) * self.inv_sd);
             self.out[self.zone] += c - self.cdf;
             self.cdf = c;
             self.zone = z;
@@ -169,6 +174,47 @@ pub(super) fn atan2_fast(y: f64, x: f64) -> f64 {
         r = PI - r;
     }
     if y < 0.0 { -r } else { r }
+}
+
+/// `(sin x, cos x)` within 1e-15 for `|x| ≤ 1` by their Taylor polynomials to degree 17 and 18
+/// (remainders below 1/18! and 1/19! ≈ 8e-18), std's `sin_cos` beyond: a column's
+/// `θ = μθ + σθu` from the sum formulas (σθu is within 1 rad for every column but the
+/// farthest tails of wide distributions), at about a third of std's cost.
+pub(super) fn sin_cos_near(x: f64) -> (f64, f64) {
+    if x.abs() > 1.0 {
+        return x.sin_cos();
+    }
+    let s = x * x;
+    // 1/n! for n = 2 … 18.
+    const F: [f64; 17] = [
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+        1.0 / 87_178_291_200.0,
+        1.0 / 1_307_674_368_000.0,
+        1.0 / 20_922_789_888_000.0,
+        1.0 / 355_687_428_096_000.0,
+        1.0 / 6_402_373_705_728_000.0,
+    ];
+    // sin x = x (1 − s/3! + s²/5! − …), cos x = 1 − s/2! + s²/4! − … (Horner in s).
+    let mut sin = F[15];
+    let mut cos = F[16];
+    for k in (0..8).rev() {
+        if k < 7 {
+            sin = F[2 * k + 1] - s * sin;
+        }
+        cos = F[2 * k] - s * cos;
+    }
+    (x * (1.0 - s * sin), 1.0 - s * cos)
 }
 
 /// A pseudo-angle of `(x, y)` in `[0, 4)`: increasing with the angle `atan2(y, x)` taken in
@@ -235,7 +281,11 @@ impl Columns<'_> {
     /// The column's projections `q` of the markers and its [`At`].
     fn at(&self, u: f64, q: &mut Vec<[f64; 2]>) -> At {
         let d = &self.d;
-        let (st, ct) = (d.theta + d.sd_theta * u).sin_cos();
+        let (st, ct) = {
+            let (sx, cx) = sin_cos_near(d.sd_theta * u);
+            let (sm, cm) = self.theta_sc;
+            (sm * cx + cm * sx, cm * cx - sm * sx)
+        };
         // √D11, √D22.
         let (k1, k2) = match self.scale {
             None => (1.0, 1.0),
@@ -354,8 +404,8 @@ impl Columns<'_> {
             out,
             phi_start: at.phi_start,
             mean: at.mean,
-            sd: at.sd,
-            k: at.k,
+            inv_sd: 1.0 / at.sd,
+            k: (1.0 / at.k.0, 1.0 / at.k.1),
         };
         let c0 = zones.cutoff_cos;
         for (a, link) in chain.iter().enumerate() {
@@ -383,7 +433,8 @@ impl Columns<'_> {
             } else if c0 >= r {
                 walk.cross(self.beyond, f_at);
             } else {
-                let (cb, sb) = (c0 / r, (1.0 - (c0 / r) * (c0 / r)).max(0.0).sqrt());
+                let cb = c0 / r;
+                let sb = (1.0 - cb * cb).max(0.0).sqrt();
                 let (hx, hy) = (qi[0] / r, qi[1] / r);
                 let enter = [hx * cb + hy * sb, -hx * sb + hy * cb];
                 let leave = [hx * cb - hy * sb, hx * sb + hy * cb];
@@ -498,6 +549,26 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn the_near_sin_cos_matches_std() {
+        // On [−1, 1] within 1e-15 (Taylor remainders below 1e-17, rounding of the Horner sums),
+        // and std's own beyond (seeded random points and the ends).
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        let mut points: Vec<f64> = (0..20_000).map(|_| rng.random_range(-1.0..1.0)).collect();
+        points.extend([0.0, -0.0, 1.0, -1.0, 1e-300, 0.5, 1.0 + 1e-12, -3.0, 7.0]);
+        for x in points {
+            let (s, c) = sin_cos_near(x);
+            let (rs, rc) = x.sin_cos();
+            assert!(
+                (s - rs).abs() <= 1e-15 && (c - rc).abs() <= 1e-15,
+                "{x}: {s} {c}"
+            );
+            if x.abs() > 1.0 {
+                assert_eq!((s, c), (rs, rc));
+            }
+        }
+    }
 
     #[test]
     fn the_fast_atan2_matches_std_within_1e_9() {

@@ -220,6 +220,7 @@ impl ZoneSet {
                 (d.phi + half * d.sd_phi).sin_cos(),
             ),
             half,
+            theta_sc: d.theta.sin_cos(),
         };
         let k = self.len();
         if work.converged {
