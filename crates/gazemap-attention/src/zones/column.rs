@@ -16,9 +16,9 @@
 //! walk's; where a link fails, the links before it are kept and gift wrapping goes on from the
 //! last of them. Where the first vertex is not the support at the window's start any more, the
 //! support is taken as the new first vertex (the links before it dropped when it is further on
-//! in the chain, else put in front of it) and verified as the others. Both then share the same walk of the
-//! chain (cut-off arcs and CDF differences), so a replayed column equals the walked one
-//! (tested, `a_replayed_chain_gives_the_walks_masses`).
+//! in the chain, else put in front of it) and verified as the others. Both then share the same
+//! walk of the chain (cut-off arcs and CDF differences), so a replayed column equals the walked
+//! one (tested, `a_replayed_chain_gives_the_walks_masses`).
 
 use std::f64::consts::PI;
 
