@@ -720,3 +720,77 @@ fn train_with_heteroscedastic_noise_then_predict() {
         .fold((f64::MAX, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
     assert!(lo > 0.0 && hi > lo, "{lo} {hi}");
 }
+
+/// `train --angles coregionalized` stores the coregionalized GP in the model file, and
+/// `predict` reads it from there: every record has the rotated ellipse of its 2×2 covariance.
+/// Combinations it does not support are refused with exit 2, naming the flags.
+#[test]
+fn train_with_coregionalized_angles_then_predict_and_refuse_bad_combinations() {
+    let (dir, frames) = small_recording();
+    let model = train_small(
+        "icm.model",
+        &["--angles", "coregionalized", "--icm-frames", "300"],
+    );
+    let bytes = std::fs::read(&model).unwrap();
+    let needle = br#""angles":"coregionalized""#;
+    assert!(bytes.windows(needle.len()).any(|w| w == needle));
+    let o = predict_stdin(&model, &stream_input(frames), &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let covs: Vec<Vec<f64>> = json_lines(&o)
+        .iter()
+        .filter_map(|r| r.pointer("/region/calibrated/covariance_deg2").cloned())
+        .map(|c| {
+            c.as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    assert!(covs.len() > 300, "{}", covs.len());
+    assert!(covs.iter().all(|c| c[0] > 0.0 && c[0] * c[2] > c[1] * c[1]));
+    assert!(covs.iter().any(|c| c[1] != 0.0), "correlated angles");
+    let frames = dir.path().join("frames.csv");
+    let markers = dir.path().join("markers.json");
+    for (extra, needles) in [
+        (
+            &["--noise", "heteroscedastic"][..],
+            &["--noise homoscedastic with --angles coregionalized"][..],
+        ),
+        (
+            &["--preset", "calibrated", "--conformal-method", "cv-plus"][..],
+            &["jackknife method with --angles coregionalized"][..],
+        ),
+    ] {
+        let out = dir.path().join("refused.model");
+        let mut args = vec![
+            "train",
+            "--frames",
+            frames.to_str().unwrap(),
+            "--markers",
+            markers.to_str().unwrap(),
+            "--angles",
+            "coregionalized",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = gazemap(&args);
+        assert_bad_input(&o, needles);
+        assert!(!out.exists());
+    }
+    let o = gazemap(&[
+        "evaluate",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--markers",
+        markers.to_str().unwrap(),
+        "--angles",
+        "coregionalized",
+        "--region",
+        "per-axis",
+        "--out",
+        dir.path().join("refused-eval").to_str().unwrap(),
+    ]);
+    assert_bad_input(&o, &["rotated ellipses: use the ellipse region"]);
+}

@@ -7,7 +7,8 @@
 # (`--noise heteroscedastic`, issue 12) are the last three variants. ONLY=REGEX runs only the
 # variants whose name matches (e.g. ONLY=heteroscedastic), SEEDS="2017" only one seed.
 # The driver-level jackknife+ / CV+ rows (`--conformal-method`), the head yaw × pitch zones and
-# the linear noise basis are the variants after `full, heteroscedastic`. Each evaluation's
+# the linear noise basis are the variants after `full, heteroscedastic`; the coregionalized
+# angles (`--angles coregionalized`, one exact ICM per fold on 1000 frames) the last two. Each evaluation's
 # wall and CPU time (user + sys of the process) is printed. At the end, per seed, the
 # trade-off of coverage against area of every variant run (examples/tradeoff.rs) is written
 # to OUT_DIR/tradeoff-SEED/ (tradeoff.md, tradeoff.png). NICE=19 runs the evaluations niced.
@@ -42,6 +43,8 @@ variants=(
   "calibrated, heteroscedastic, CV+ with frames as units|--preset calibrated --noise heteroscedastic --conformal-method cv-plus-frames"
   "calibrated, zones = head yaw x pitch|--preset calibrated --calibration-zones head-bins"
   "calibrated, heteroscedastic, linear basis|--preset calibrated --noise heteroscedastic-linear"
+  "full, coregionalized|--preset full --angles coregionalized"
+  "calibrated, coregionalized|--preset calibrated --angles coregionalized"
 )
 TIMEFORMAT='%R %U %S'
 for seed in ${SEEDS:-2017 2018}; do

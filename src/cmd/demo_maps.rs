@@ -88,14 +88,25 @@ pub fn demo_maps(
         let (d, input) = predicted.get(&(r.phase, r.frame))?;
         let frame = TargetFrame::new(mapping, s);
         // A calibrated model (`--preset calibrated`): the zone's calibrated distribution.
-        Some(
-            match model.phase(r.phase).and_then(|m| m.calibration.as_ref()) {
-                Some(c) => {
-                    DirectionDensity::calibrated(&c.apply(s, input, *d), c.options.conformal, frame)
-                }
-                None => DirectionDensity::new(*d, frame),
-            },
-        )
+        // A coregionalized model: the correlation of (θ, φ) at the frame.
+        let m = model.phase(r.phase)?;
+        let rho = match &m.icm {
+            Some(_) => m.predict_one_joint(input).ok()?.1,
+            None => 0.0,
+        };
+        Some(match (&m.calibration, &m.icm) {
+            (Some(c), _) => DirectionDensity::calibrated(
+                &c.apply_joint(s, input, *d, rho),
+                c.options.conformal,
+                frame,
+            ),
+            (None, Some(_)) => DirectionDensity::calibrated(
+                &gazemap_study::conformal::CalibratedGaze::uncalibrated(*d, rho),
+                false,
+                frame,
+            ),
+            (None, None) => DirectionDensity::new(*d, frame),
+        })
     };
     let cabin = CameraFile::parse(Path::new("examples/cabin_camera.json"), CABIN_CAMERA_JSON)?;
     let camera = SceneCamera::new(cabin.name, cabin.camera, cabin.driver_camera_from_camera);

@@ -402,16 +402,22 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<ExitCode> {
                     "the model has no GPs for phase {phase} (frames of that phase were selected)"
                 ))
             })?;
-            for ((k, input), d) in idx.iter().zip(inputs).zip(phase_model.predict(inputs)?) {
+            let joint = phase_model.predict_joint(inputs)?;
+            for ((k, input), (d, rho)) in idx.iter().zip(inputs).zip(joint) {
                 let r = &all[*k];
-                // A calibrated model: the zone's calibrated distribution (docs/model.md).
+                // A calibrated model: the zone's calibrated distribution (docs/model.md); a
+                // coregionalized one without calibration: its own correlated Gaussian.
                 let calibrated = match (
                     &phase_model.calibration,
                     stats.get(&(r.driver.clone(), r.phase)),
                 ) {
                     (Some(c), Some(Ok(s))) => {
-                        Calibrated::Model(c.apply(s, input, d), c.options.conformal)
+                        Calibrated::Model(c.apply_joint(s, input, d, rho), c.options.conformal)
                     }
+                    (None, _) if phase_model.icm.is_some() => Calibrated::Model(
+                        gazemap_study::conformal::CalibratedGaze::uncalibrated(d, rho),
+                        false,
+                    ),
                     _ => Calibrated::No,
                 };
                 predicted.insert(

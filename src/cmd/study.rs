@@ -20,8 +20,8 @@ use gazemap_study::evaluate::EvalProgress;
 use gazemap_study::normalize::{MarkerMapping, NormalizationOptions, StatsFrames};
 use gazemap_study::pose_norm::PoseNormalization;
 use gazemap_study::{
-    Config, EvaluationOptions, GazeModelParams, NoiseModel, Preset, RegionKind, SparseMethod,
-    TrainSample, figure, report, simulate,
+    AngleModel, Config, EvaluationOptions, GazeModelParams, NoiseModel, Preset, RegionKind,
+    SparseMethod, TrainSample, figure, report, simulate,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -143,6 +143,24 @@ pub enum NoiseArg {
     Heteroscedastic,
     /// Input-dependent noise with the linear basis only (6 weights per GP).
     HeteroscedasticLinear,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AnglesArg {
+    /// Two independent GPs, one per angle (the paper's model).
+    Independent,
+    /// One coregionalized two-output GP (exact ICM on an even thinning to --icm-frames) for
+    /// (θ, φ): a 2×2 predictive covariance per frame, rotated ellipses (docs/model.md).
+    Coregionalized,
+}
+
+impl From<AnglesArg> for AngleModel {
+    fn from(a: AnglesArg) -> Self {
+        match a {
+            AnglesArg::Independent => AngleModel::Independent,
+            AnglesArg::Coregionalized => AngleModel::Coregionalized,
+        }
+    }
 }
 
 impl From<NoiseArg> for NoiseModel {
@@ -281,6 +299,14 @@ pub struct ModelArgs {
     #[arg(long, value_enum,
           default_value_t = flag_of(GazeModelParams::default().noise).expect("a flag"))]
     pub noise: NoiseArg,
+    /// Independent angles, or one coregionalized GP for (θ, φ) (stored in the model file;
+    /// `predict` reads it from there).
+    #[arg(long, value_enum,
+          default_value_t = flag_of(GazeModelParams::default().angles).expect("a flag"))]
+    pub angles: AnglesArg,
+    /// --angles coregionalized: frames of the exact coregionalized GP (an even thinning).
+    #[arg(long, value_name = "N", default_value_t = GazeModelParams::default().icm_frames)]
+    pub icm_frames: usize,
 }
 
 impl ModelArgs {
@@ -299,6 +325,8 @@ impl ModelArgs {
             .seed(self.model_seed)
             .pose_normalization(self.pose_normalization.into())
             .noise(self.noise.into())
+            .angles(self.angles.into())
+            .icm_frames(self.icm_frames)
             .calibration(CalibrationOptions {
                 zones: self.calibration_zones.into(),
                 correlation: !self.no_correlation,

@@ -172,7 +172,8 @@ fn dense(x: &Mat<f64>, y: [&[f64]; 2], h: &IcmHyperparameters, xs: &Mat<f64>) ->
 fn a_general_b_matches_the_dense_joint_covariance() {
     let d = 2;
     let (x, ya, yb) = two_outputs(30, d, 11);
-    let (xs, _, _) = two_outputs(5, d, 12);
+    // 300 inputs: the batched prediction's blocks of 128, the last one partial.
+    let (xs, _, _) = two_outputs(300, d, 12);
     let h = general_hyper(d);
     let data = IcmData::new(x.as_ref(), [&ya, &yb]).unwrap();
     let params = IcmParams {
@@ -328,6 +329,26 @@ fn a_known_signal_and_noise_correlation_is_recovered() {
     };
     let at_truth = params.log_marginal_likelihood(&data, &truth).unwrap().0;
     assert!(model.report().log_marginal_likelihood >= at_truth - 1e-6);
+    // With the length scale kept at the truth's, B and Σ alone are searched: ℓ stays exactly,
+    // the likelihood is at least the truth's, and no higher than the joint search's.
+    let kept = IcmParams {
+        basis: Basis::Constant,
+        initial: Some(IcmHyperparameters {
+            b: [0.5, 0.0, 0.5],
+            noise: [0.05, 0.0, 0.05],
+            ..truth.clone()
+        }),
+        fix_length_scale: true,
+        ..IcmParams::default()
+    }
+    .fit(&data)
+    .unwrap();
+    let k = kept.hyperparameters();
+    assert_eq!(k.length_scale, vec![0.8]);
+    let lml = kept.report().log_marginal_likelihood;
+    assert!(lml >= at_truth - 1e-6, "{lml} {at_truth}");
+    assert!(lml <= model.report().log_marginal_likelihood + 1e-6);
+    assert!((k.noise_correlation() - rho_n).abs() < 0.12, "{k:?}");
 }
 
 #[test]

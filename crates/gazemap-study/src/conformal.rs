@@ -461,11 +461,33 @@ impl ZoneCalibration {
     }
 }
 
+/// The standardized residual `d = (Δθ/σθ, Δφ/σφ)` whitened by the model's own correlation ρ
+/// of (θ, φ): `w = L⁻¹ d`, `L = [[1, 0], [ρ, √(1 − ρ²)]]` the Cholesky factor of the model's
+/// correlation matrix (`w = d` exactly when ρ = 0: independent angles).
+pub fn whiten(d: [f64; 2], rho: f64) -> [f64; 2] {
+    [d[0], (d[1] - rho * d[0]) / (1.0 - rho * rho).sqrt()]
+}
+
+/// The calibration of a model without one (coregionalized angles without the `calibrated`
+/// preset): the identity shape and the χ² radii, so that [`CalibratedGaze`] is the model's own
+/// rotated ellipse.
+pub static UNCALIBRATED: ZoneCalibration = ZoneCalibration {
+    zone: Zone::All,
+    drivers: 0,
+    frames: 0,
+    shape: [1.0, 0.0, 1.0],
+    quantiles: Vec::new(),
+    density_scale: 1.0,
+};
+
 /// A prediction under a calibration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CalibratedGaze<'a> {
-    /// The model's independent-angles prediction.
+    /// The model's prediction: each angle's marginal.
     pub dist: GazeDistribution,
+    /// The model's correlation of (θ, φ) (0 with independent angles): the shape `C` is that
+    /// of the residuals whitened by it ([`whiten`]).
+    pub rho: f64,
     /// The zone it falls in.
     pub zone: Zone,
     /// The calibration used (its zone's, or the pooled one).
@@ -473,12 +495,34 @@ pub struct CalibratedGaze<'a> {
     conformal: bool,
 }
 
+impl CalibratedGaze<'static> {
+    /// The model's own distribution (coregionalized angles, no calibration): the rotated
+    /// ellipses of its 2×2 covariance with the χ² radii.
+    pub fn uncalibrated(dist: GazeDistribution, rho: f64) -> Self {
+        CalibratedGaze {
+            dist,
+            rho,
+            zone: Zone::All,
+            calibration: &UNCALIBRATED,
+            conformal: false,
+        }
+    }
+}
+
 impl CalibratedGaze<'_> {
-    /// The predictive covariance `Σ = D C D`, `[Σθθ, Σθφ, Σφφ]`, radians².
+    /// The predictive covariance `Σ = D L C Lᵀ D`, `[Σθθ, Σθφ, Σφφ]`, radians² (`D C D` with
+    /// independent angles; L of [`whiten`]).
     pub fn covariance(&self) -> [f64; 3] {
         let (a, b) = (self.dist.sd_theta, self.dist.sd_phi);
         let c = &self.calibration.shape;
-        [c[0] * a * a, c[1] * a * b, c[2] * b * b]
+        // M = L C Lᵀ (exactly C when ρ = 0)
+        let (r, s) = (self.rho, (1.0 - self.rho * self.rho).sqrt());
+        let m = [
+            c[0],
+            r * c[0] + s * c[1],
+            r * r * c[0] + 2.0 * r * s * c[1] + s * s * c[2],
+        ];
+        [m[0] * a * a, m[1] * a * b, m[2] * b * b]
     }
 
     /// The score of a direction: `ΔᵀΣ⁻¹Δ`.
@@ -487,7 +531,7 @@ impl CalibratedGaze<'_> {
             normalized_distance(theta, self.dist.theta, self.dist.sd_theta),
             normalized_distance(phi, self.dist.phi, self.dist.sd_phi),
         ];
-        mahalanobis2_standardized(&self.calibration.shape, d)
+        mahalanobis2_standardized(&self.calibration.shape, whiten(d, self.rho))
     }
 
     /// The score threshold of level `level` (conformal quantile or χ²₂ quantile).
@@ -566,16 +610,29 @@ impl Calibration {
             .unwrap_or(&self.pooled)
     }
 
-    /// Applies the calibration to a prediction.
+    /// Applies the calibration to a prediction of independent angles.
     pub fn apply(
         &self,
         stats: &PoseStats,
         input: &[f64; 6],
         dist: GazeDistribution,
     ) -> CalibratedGaze<'_> {
+        self.apply_joint(stats, input, dist, 0.0)
+    }
+
+    /// Applies the calibration to a prediction with the model's correlation `rho` of (θ, φ)
+    /// ([`crate::model::PhaseModel::predict_joint`]).
+    pub fn apply_joint(
+        &self,
+        stats: &PoseStats,
+        input: &[f64; 6],
+        dist: GazeDistribution,
+        rho: f64,
+    ) -> CalibratedGaze<'_> {
         let zone = self.zone_of(stats, input, &dist);
         CalibratedGaze {
             dist,
+            rho,
             zone,
             calibration: self.zone(zone),
             conformal: self.options.conformal,
@@ -690,6 +747,10 @@ fn calibrate_with_folds(
             let mut inner_drivers: Vec<String> = inner.iter().map(|s| s.driver.clone()).collect();
             inner_drivers.sort();
             inner_drivers.dedup();
+            let icm = match &model.icm {
+                Some(i) => Some(i.refit(&inner, params.params().icm_frames)?),
+                None => None,
+            };
             let inner_model = PhaseModel {
                 theta,
                 phi,
@@ -697,6 +758,7 @@ fn calibrate_with_folds(
                 drivers: inner_drivers,
                 frames: inner.len(),
                 calibration: None,
+                icm,
             };
             let mut out = Vec::new();
             let mut by_driver: BTreeMap<usize, Vec<&Sample>> = BTreeMap::new();
@@ -719,16 +781,19 @@ fn calibrate_with_folds(
                     frames
                 };
                 let inputs: Vec<[f64; 6]> = chosen.iter().map(|s| s.input).collect();
-                let predictions = inner_model.predict(&inputs)?;
+                let predictions = inner_model.predict_joint(&inputs)?;
                 let stats = normalizer.stats(&drivers[d], phase)?;
-                for (s, p) in chosen.iter().zip(predictions) {
+                for (s, (p, rho)) in chosen.iter().zip(predictions) {
                     out.push(Residual {
                         driver: d,
                         zone: calibration.zone_of(stats, &s.input, &p),
-                        d: [
-                            normalized_distance(s.target.theta, p.theta, p.sd_theta),
-                            normalized_distance(s.target.phi, p.phi, p.sd_phi),
-                        ],
+                        d: whiten(
+                            [
+                                normalized_distance(s.target.theta, p.theta, p.sd_theta),
+                                normalized_distance(s.target.phi, p.phi, p.sd_phi),
+                            ],
+                            rho,
+                        ),
                     });
                 }
             }

@@ -96,7 +96,7 @@ pub use evaluate::{
     EvalProgress, Evaluation, EvaluationOptions, Group, Split, TrainSample, evaluate,
 };
 pub use model::{
-    GazeModel, GazeModelParams, NoiseModel, Preset, SparseMethod, ValidGazeModelParams,
+    AngleModel, GazeModel, GazeModelParams, NoiseModel, Preset, SparseMethod, ValidGazeModelParams,
 };
 pub use normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, StatsFrames};
 pub use pose_norm::{PoseNormalization, RoadPoseEstimator};

@@ -24,7 +24,11 @@
 //! | `sparse` | `Vfe` | `Vfe`, `Fitc` | `Full`: approximation |
 //! | `inducing` | 128 | ≥ 8 | `Full`: inducing points |
 //! | `search_frames` | 6000 | ≥ 100 | `Full`: frames of the hyperparameter search (all if fewer) |
+//! | `angles` | `Independent` | `Independent`, `Coregionalized` | two GPs, or one coregionalized two-output GP for (θ, φ) with a 2×2 predictive covariance ([`icm`]) |
+//! | `icm_frames` | 1000 | 100–8000 | `Coregionalized`: frames of the exact ICM (an even thinning) |
 //! | `noise` | `Homoscedastic` | `Homoscedastic`, `Heteroscedastic`, `HeteroscedasticLinear` | one noise level per angle, or ln σn²(x) quadratic (or linear) in the normalized 6-D input, fitted with the kernel ([`NoiseModel`], `gazemap_gp::noise`) |
+
+mod icm;
 
 use std::collections::BTreeMap;
 
@@ -42,6 +46,7 @@ use crate::StudyError;
 use crate::normalize::{MarkerMapping, NormalizationOptions, Normalizer, PoseStats, Sample};
 use crate::pose_norm::{PoseNormalization, check_scale, pooled_scales};
 use crate::region::GazeDistribution;
+pub use icm::{AngleModel, IcmPart};
 
 /// The GP configuration of a gaze model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -136,6 +141,16 @@ pub struct GazeModelParams {
     /// The noise of the GPs (absent in older files: homoscedastic).
     #[serde(default)]
     pub noise: NoiseModel,
+    /// Independent or coregionalized angles (absent in older files: independent).
+    #[serde(default)]
+    pub angles: AngleModel,
+    /// `Coregionalized`: frames of the exact ICM (absent in older files: 1000).
+    #[serde(default = "default_icm_frames")]
+    pub icm_frames: usize,
+}
+
+fn default_icm_frames() -> usize {
+    1000
 }
 
 impl Default for GazeModelParams {
@@ -158,7 +173,19 @@ impl GazeModelParams {
             pose_normalization: PoseNormalization::Eq1,
             calibration: crate::conformal::CalibrationOptions::default(),
             noise: NoiseModel::Homoscedastic,
+            angles: AngleModel::Independent,
+            icm_frames: default_icm_frames(),
         }
+    }
+    /// Independent or coregionalized angles ([`AngleModel`]).
+    pub fn angles(mut self, a: AngleModel) -> Self {
+        self.angles = a;
+        self
+    }
+    /// Frames of the exact ICM of `Coregionalized`.
+    pub fn icm_frames(mut self, n: usize) -> Self {
+        self.icm_frames = n;
+        self
     }
     /// The noise of the GPs ([`NoiseModel`]).
     pub fn noise(mut self, n: NoiseModel) -> Self {
@@ -227,6 +254,42 @@ impl GazeModelParams {
             ));
         }
         self.calibration.check()?;
+        if self.angles == AngleModel::Coregionalized {
+            let bad_combo = |key: &str, value: &str, reason: &str| StudyError::InvalidModelOption {
+                key: key.to_owned(),
+                value: value.to_owned(),
+                reason: reason.to_owned(),
+            };
+            if self.icm_frames < 100 || self.icm_frames > gazemap_gp::ICM_MAX_POINTS {
+                return Err(bad(
+                    "icm_frames",
+                    self.icm_frames,
+                    &format!(
+                        "must be between 100 and {} (the exact ICM's size limit)",
+                        gazemap_gp::ICM_MAX_POINTS
+                    ),
+                ));
+            }
+            if self.noise != NoiseModel::Homoscedastic {
+                return Err(bad_combo(
+                    "noise",
+                    match self.noise {
+                        NoiseModel::Heteroscedastic => "heteroscedastic",
+                        _ => "heteroscedastic-linear",
+                    },
+                    "the coregionalized angles have one 2×2 noise covariance for every input: \
+                     use --noise homoscedastic with --angles coregionalized",
+                ));
+            }
+            if self.preset == Preset::Calibrated && self.calibration.method.is_plus() {
+                return Err(bad_combo(
+                    "calibration.method",
+                    self.calibration.method.as_str(),
+                    "jackknife+ and CV+ regions are not built for coregionalized angles: use \
+                     the jackknife method with --angles coregionalized",
+                ));
+            }
+        }
         Ok(ValidGazeModelParams(self))
     }
 }
@@ -269,6 +332,9 @@ pub struct PhaseModel {
     pub frames: usize,
     /// The conformal calibration (`Calibrated` only), computed from the training drivers.
     pub calibration: Option<crate::conformal::Calibration>,
+    /// The coregionalized (θ, φ) GP (`AngleModel::Coregionalized` only): it predicts, in
+    /// place of `theta` and `phi`.
+    pub icm: Option<IcmPart>,
 }
 
 impl ValidGazeModelParams {
@@ -378,6 +444,12 @@ impl ValidGazeModelParams {
                 &mut |e: &gazemap_gp::FitEvent| observer(Angle::Phi, e),
             )
             .map_err(gp_error(Angle::Phi))?;
+        let icm = match self.0.angles {
+            AngleModel::Independent => None,
+            AngleModel::Coregionalized => {
+                Some(IcmPart::fit(samples, self.0.icm_frames, &theta, &phi)?)
+            }
+        };
         Ok(PhaseModel {
             theta,
             phi,
@@ -385,6 +457,7 @@ impl ValidGazeModelParams {
             drivers,
             frames: samples.len(),
             calibration: None,
+            icm,
         })
     }
 
@@ -551,6 +624,9 @@ struct PhaseHeader {
     phi_bytes: usize,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     calibration: Option<crate::conformal::Calibration>,
+    /// The coregionalized GP (absent: independent angles).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    icm: Option<icm::IcmStored>,
 }
 
 impl GazeModel {
@@ -612,6 +688,7 @@ impl GazeModel {
                     theta_bytes: t.len(),
                     phi_bytes: p.len(),
                     calibration: m.calibration.clone(),
+                    icm: m.icm.as_ref().map(|i| i.stored().clone()),
                 };
                 bodies.extend(t);
                 bodies.extend(p);
@@ -704,6 +781,7 @@ impl GazeModel {
                     drivers: h.drivers,
                     frames: h.frames,
                     calibration: h.calibration,
+                    icm: h.icm.map(IcmPart::from_stored).transpose()?,
                 },
             );
         }
@@ -711,6 +789,17 @@ impl GazeModel {
             return Err(bad(format!("{} trailing bytes", body.len())));
         }
         let mut params = header.params;
+        let coregionalized = params.angles == AngleModel::Coregionalized;
+        if let Some((phase, _)) = phases
+            .iter()
+            .find(|(_, m)| m.icm.is_some() != coregionalized)
+        {
+            return Err(bad(format!(
+                "the options say {} angles, the {phase} model {} a coregionalized GP",
+                params.angles.as_str(),
+                if coregionalized { "has no" } else { "has" }
+            )));
+        }
         let mut pose_scale = BTreeMap::new();
         if let Some(n) = header.pose_normalization {
             if n.schema != POSE_NORMALIZATION_SCHEMA {
@@ -741,8 +830,28 @@ impl GazeModel {
 }
 
 impl PhaseModel {
-    /// Predicts a batch of normalized inputs (batched, parallel).
+    /// Predicts a batch of normalized inputs with the correlation of (θ, φ) of each (0 with
+    /// independent angles; the coregionalized GP's otherwise).
+    pub fn predict_joint(
+        &self,
+        inputs: &[[f64; 6]],
+    ) -> Result<Vec<(GazeDistribution, f64)>, StudyError> {
+        match &self.icm {
+            Some(icm) => icm.predict(inputs),
+            None => Ok(self
+                .predict(inputs)?
+                .into_iter()
+                .map(|d| (d, 0.0))
+                .collect()),
+        }
+    }
+
+    /// Predicts a batch of normalized inputs (batched, parallel): each angle's marginal (with
+    /// coregionalized angles, without their correlation: see [`PhaseModel::predict_joint`]).
     pub fn predict(&self, inputs: &[[f64; 6]]) -> Result<Vec<GazeDistribution>, StudyError> {
+        if let Some(icm) = &self.icm {
+            return Ok(icm.predict(inputs)?.into_iter().map(|p| p.0).collect());
+        }
         let flat: Vec<f64> = inputs.iter().flatten().copied().collect();
         let x = MatRef::from_row_major_slice(&flat, inputs.len(), 6);
         let err = |source| StudyError::Gp {
@@ -761,8 +870,22 @@ impl PhaseModel {
             .collect())
     }
 
-    /// Predicts one normalized input with low latency.
+    /// Predicts one normalized input with low latency, with the correlation of (θ, φ).
+    pub fn predict_one_joint(
+        &self,
+        input: &[f64; 6],
+    ) -> Result<(GazeDistribution, f64), StudyError> {
+        match &self.icm {
+            Some(icm) => Ok(icm.predict(std::slice::from_ref(input))?[0]),
+            None => Ok((self.predict_one(input)?, 0.0)),
+        }
+    }
+
+    /// Predicts one normalized input with low latency (each angle's marginal).
     pub fn predict_one(&self, input: &[f64; 6]) -> Result<GazeDistribution, StudyError> {
+        if self.icm.is_some() {
+            return Ok(self.predict_one_joint(input)?.0);
+        }
         let err = |source| StudyError::Gp {
             context: "predicting a frame".to_owned(),
             source,

@@ -375,9 +375,10 @@ impl<'m> StreamPredictor<'m> {
                 e.1.push(s.normalize(pose));
             }
         }
-        let mut predicted: Vec<Option<([f64; 6], GazeDistribution)>> = vec![None; buffer.len()];
+        let mut predicted: Vec<Option<([f64; 6], (GazeDistribution, f64))>> =
+            vec![None; buffer.len()];
         for (phase, (idx, x)) in &inputs {
-            let d = self.phase_model(*phase)?.predict(x)?;
+            let d = self.phase_model(*phase)?.predict_joint(x)?;
             for ((i, x), d) in idx.iter().zip(x).zip(d) {
                 predicted[*i] = Some((*x, d));
             }
@@ -438,19 +439,28 @@ impl<'m> StreamPredictor<'m> {
         &self,
         phase: Phase,
         input: [f64; 6],
-        d: GazeDistribution,
+        (d, rho): (GazeDistribution, f64),
         stats: &PoseStats,
         pose: HeadPose,
     ) -> Result<Outcome, StudyError> {
-        let calibration = self.phase_model(phase)?.calibration.as_ref();
-        let (region, calibrated) = match calibration {
-            Some(c) if self.options.region == RegionKind::Ellipse => {
-                let g = c.apply(stats, &input, d);
+        let model = self.phase_model(phase)?;
+        // A calibrated model's prediction, or a coregionalized model's own rotated ellipse
+        // (written as a calibrated region with the identity shape and the χ² threshold).
+        let joint = match (&model.calibration, &model.icm) {
+            (Some(c), _) => Some((c.apply_joint(stats, &input, d, rho), c.options.conformal)),
+            (None, Some(_)) => Some((
+                crate::conformal::CalibratedGaze::uncalibrated(d, rho),
+                false,
+            )),
+            (None, None) => None,
+        };
+        let (region, calibrated) = match joint {
+            Some((g, conformal)) if self.options.region == RegionKind::Ellipse => {
                 let calibrated = CalibratedPrediction {
                     zone: g.zone,
                     covariance: g.covariance(),
                     threshold: g.threshold(self.options.level)?,
-                    density_scale: if c.options.conformal {
+                    density_scale: if conformal {
                         g.calibration.density_scale
                     } else {
                         1.0
@@ -492,7 +502,7 @@ impl<'m> StreamPredictor<'m> {
             },
             (Some(pose), Some(stats)) => {
                 let input = stats.normalize(pose);
-                let d = self.phase_model(r.phase)?.predict_one(&input)?;
+                let d = self.phase_model(r.phase)?.predict_one_joint(&input)?;
                 self.outcome(r.phase, input, d, stats, *pose)?
             }
         };
@@ -737,9 +747,10 @@ impl StreamPredictor<'_> {
                 e.1.push(s.normalize(pose));
             }
         }
-        let mut predicted: Vec<Option<([f64; 6], GazeDistribution)>> = vec![None; buffer.len()];
+        let mut predicted: Vec<Option<([f64; 6], (GazeDistribution, f64))>> =
+            vec![None; buffer.len()];
         for (phase, (idx, x)) in &inputs {
-            let d = self.phase_model(*phase)?.predict(x)?;
+            let d = self.phase_model(*phase)?.predict_joint(x)?;
             for ((i, x), d) in idx.iter().zip(x).zip(d) {
                 predicted[*i] = Some((*x, d));
             }

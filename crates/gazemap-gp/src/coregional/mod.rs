@@ -24,7 +24,8 @@
 
 pub(crate) mod likelihood;
 
-use faer::{Mat, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -39,6 +40,15 @@ use likelihood::{IcmEval, IcmProblem, Rotation, Spectral, Sym2, chol2, full2};
 /// The largest problem: two dense n×n matrices (the eigenvectors and a work matrix) of at most
 /// 2 × 8 · 8000² bytes ≈ 1 GB.
 pub const ICM_MAX_POINTS: usize = 8000;
+
+/// Inputs per block of a batched prediction (one K*Q product each).
+const PREDICT_BLOCK: usize = 128;
+
+/// A prediction's variance needs Σⱼ zⱼ² wₖ(dⱼ) over the eigenvectors of the kernel matrix
+/// (zⱼ = qⱼᵀk*), which is |k*|² − Σⱼ zⱼ² (1 − wₖ(dⱼ)) with 1 − wₖ(d) = λₖd/(λₖd + 1) ≤ λₖd:
+/// the eigenvectors with λ_max dⱼ ≤ this cut change it by at most this share of |k*|² (round-
+/// off), so only the others are kept (the SE kernel's spectrum decays fast: a fraction of n).
+const PREDICT_EIGEN_CUT: f64 = 1e-13;
 
 /// The noise covariance Σ of the two outputs at one input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -129,6 +139,9 @@ pub struct IcmParams {
     pub fixed: Option<IcmHyperparameters>,
     /// Start of the search (default: the data's, see the module documentation).
     pub initial: Option<IcmHyperparameters>,
+    /// Keep the kernel's length scales at the start's and search B and Σ only: one
+    /// eigendecomposition of the kernel matrix for the whole search (each step O(n)).
+    pub fix_length_scale: bool,
     /// Settings of the L-BFGS search.
     pub optim: OptimOptions,
 }
@@ -142,6 +155,7 @@ impl Default for IcmParams {
             noise: IcmNoise::Full,
             fixed: None,
             initial: None,
+            fix_length_scale: false,
             optim: OptimOptions::default(),
         }
     }
@@ -157,8 +171,12 @@ pub struct IcmModel {
     /// Training inputs, by columns (for the cross-correlations of a prediction).
     x_cols: Vec<f64>,
     beta: [Vec<f64>; 2],
+    /// The eigenvectors of the kernel matrix whose eigenvalue matters to a prediction
+    /// (λ_max dⱼ > [`PREDICT_EIGEN_CUT`]), and those eigenvalues.
     q: Mat<f64>,
     d: Vec<f64>,
+    /// Training points.
+    n: usize,
     rot: Rotation,
     alpha: Mat<f64>,
     report: FitReport,
@@ -275,6 +293,7 @@ impl IcmParams {
             warm_start_points: 0,
             warm_start_evaluations: 0,
         };
+        let mut cached = None;
         let hyper = match &self.fixed {
             Some(h) => h.clone(),
             None => {
@@ -283,7 +302,11 @@ impl IcmParams {
                     .clone()
                     .unwrap_or_else(|| self.default_start(data));
                 let x0 = self.to_log_params(&start)?;
-                let (lo, hi) = self.bounds(data, &x0, n_eta);
+                let (mut lo, mut hi) = self.bounds(data, &x0, n_eta);
+                if self.fix_length_scale {
+                    lo[..n_eta].copy_from_slice(&x0[..n_eta]);
+                    hi[..n_eta].copy_from_slice(&x0[..n_eta]);
+                }
                 let mut objective = Search {
                     params: self,
                     problem: &problem,
@@ -306,16 +329,32 @@ impl IcmParams {
                 report.evaluations = found.evaluations;
                 report.converged = found.reason != optim::StopReason::MaxIterations;
                 report.stop_reason = Some(found.reason);
+                cached = objective
+                    .cached
+                    .take()
+                    .filter(|(eta, _, _)| eta[..] == found.x[..n_eta]);
                 self.from_log_params(&found.x, n_eta)
             }
         };
         let kernel = AnyKernel::new(self.kernel, &hyper.length_scale)?;
-        let spec = problem.spectral(&kernel)?;
+        // The search's last spectrum when it is that of the final length scales (always with
+        // fixed length scales), else one more eigendecomposition.
+        let spec = match cached {
+            Some((_, _, spec)) => spec,
+            None => problem.spectral(&kernel)?,
+        };
         let e = problem.evaluate(&spec, hyper.b, hyper.noise)?;
         report.log_marginal_likelihood = e.lml;
         let IcmEval {
             beta, rot, alpha, ..
         } = e;
+        let n = spec.d.len();
+        let top = rot.lam[0].max(rot.lam[1]);
+        let kept: Vec<usize> = (0..n)
+            .filter(|&j| top * spec.d[j] > PREDICT_EIGEN_CUT)
+            .collect();
+        let q = Mat::from_fn(n, kept.len(), |i, k| spec.q[(i, kept[k])]);
+        let d = kept.iter().map(|&j| spec.d[j]).collect();
         Ok(IcmModel {
             kernel,
             hyper,
@@ -323,8 +362,9 @@ impl IcmParams {
             dim,
             x_cols: to_columns(data.first.x_rows(), dim),
             beta,
-            q: spec.q,
-            d: spec.d,
+            q,
+            d,
+            n,
             rot,
             alpha,
             report,
@@ -485,45 +525,86 @@ impl IcmModel {
             });
         }
         crate::data::check_finite_x(x.nrows(), x.ncols(), |i, j| x[(i, j)])?;
-        let n = self.d.len();
+        let (n, kept) = (self.n, self.d.len());
         let p = self.beta[0].len();
         let cols = Cols::new(&self.x_cols, self.dim);
         let b = full2(self.hyper.b);
         let bp: [[f64; 2]; 2] = std::array::from_fn(|k| {
             std::array::from_fn(|a| b[a][0] * self.rot.p[0][k] + b[a][1] * self.rot.p[1][k])
         });
-        let rows: Vec<([f64; 2], [f64; 3])> = (0..x.nrows())
+        let weights: Vec<[f64; 2]> = self
+            .d
+            .iter()
+            .map(|&d| {
+                // 1 − wₖ(d) = λₖd/(λₖd + 1), without the cancellation of 1 − w
+                let l = self.rot.lam;
+                [l[0] * d / (l[0] * d + 1.0), l[1] * d / (l[1] * d + 1.0)]
+            })
+            .collect();
+        // Blocks of inputs: K* (block × n) by the kernel's columns, then Z = K*Q and K*A by
+        // matrix products (the O(n²) per input of the variance as one GEMM per block).
+        let m = x.nrows();
+        let starts: Vec<usize> = (0..m).step_by(PREDICT_BLOCK).collect();
+        let rows: Vec<([f64; 2], [f64; 3])> = starts
             .into_par_iter()
-            .map_init(
-                || (vec![0.0; n], vec![0.0; self.dim], vec![0.0; p]),
-                |(kstar, point, hrow), i| {
+            .flat_map_iter(|start| {
+                let len = PREDICT_BLOCK.min(m - start);
+                let mut kstar = Mat::<f64>::zeros(len, n);
+                let mut column = vec![0.0; n];
+                let mut point = vec![0.0; self.dim];
+                let mut hrow = vec![0.0; p];
+                let mut out = Vec::with_capacity(len);
+                let mut points = Vec::with_capacity(len);
+                for r in 0..len {
                     for (j, v) in point.iter_mut().enumerate() {
-                        *v = x[(i, j)];
+                        *v = x[(start + r, j)];
                     }
-                    self.kernel.corr_column(cols, point, kstar);
-                    self.basis.eval_into(point, &[], hrow);
-                    // z = Qᵀk*, Aᵀk*
-                    let mut s = [0.0; 2];
-                    for (j, &d) in self.d.iter().enumerate() {
-                        let zj = linalg::dot(linalg::col(self.q.as_ref(), j), kstar);
-                        for (k, sk) in s.iter_mut().enumerate() {
-                            *sk += zj * zj * self.rot.weight(k, d);
-                        }
+                    self.kernel.corr_column(cols, &point, &mut column);
+                    for (j, &v) in column.iter().enumerate() {
+                        kstar[(r, j)] = v;
                     }
-                    let ak = [
-                        linalg::dot(linalg::col(self.alpha.as_ref(), 0), kstar),
-                        linalg::dot(linalg::col(self.alpha.as_ref(), 1), kstar),
-                    ];
-                    let mean = std::array::from_fn(|a| {
-                        linalg::dot(hrow, &self.beta[a]) + b[a][0] * ak[0] + b[a][1] * ak[1]
+                    points.push(point.clone());
+                }
+                let mut z = Mat::<f64>::zeros(len, kept);
+                matmul(
+                    z.as_mut(),
+                    Accum::Replace,
+                    kstar.as_ref(),
+                    self.q.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+                let mut ak = Mat::<f64>::zeros(len, 2);
+                matmul(
+                    ak.as_mut(),
+                    Accum::Replace,
+                    kstar.as_ref(),
+                    self.alpha.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+                for (r, point) in points.iter().enumerate() {
+                    // sₖ = |k*|² − Σⱼ zⱼ² (1 − wₖⱼ) over the kept eigenvectors
+                    let norm2: f64 = (0..n).map(|j| kstar[(r, j)] * kstar[(r, j)]).sum();
+                    let mut s = [norm2; 2];
+                    for (j, w) in weights.iter().enumerate() {
+                        let zj = z[(r, j)];
+                        s[0] -= zj * zj * w[0];
+                        s[1] -= zj * zj * w[1];
+                    }
+                    self.basis.eval_into(point, &[], &mut hrow);
+                    let a = [ak[(r, 0)], ak[(r, 1)]];
+                    let mean = std::array::from_fn(|o| {
+                        linalg::dot(&hrow, &self.beta[o]) + b[o][0] * a[0] + b[o][1] * a[1]
                     });
                     let rho = self.kernel.eval(point, point);
-                    let c = |a: usize, c: usize| {
-                        b[a][c] * rho - (0..2).map(|k| s[k] * bp[k][a] * bp[k][c]).sum::<f64>()
+                    let c = |o: usize, c: usize| {
+                        b[o][c] * rho - (0..2).map(|k| s[k] * bp[k][o] * bp[k][c]).sum::<f64>()
                     };
-                    (mean, [c(0, 0), c(0, 1), c(1, 1)])
-                },
-            )
+                    out.push((mean, [c(0, 0), c(0, 1), c(1, 1)]));
+                }
+                out
+            })
             .collect();
         let noise = self.hyper.noise;
         Ok(IcmPrediction {

@@ -90,7 +90,7 @@ pub(super) fn run_fold(
     let mut splits = [SplitResult::default(), SplitResult::default()];
     for (split, set) in [(Split::Train, &measured), (Split::Test, &test)] {
         let inputs: Vec<[f64; 6]> = set.iter().map(|s| s.input).collect();
-        let predictions = model.predict(&inputs)?;
+        let predictions = model.predict_joint(&inputs)?;
         // Jackknife+ / CV+: every fold model predicts every frame (K predictions per frame).
         let fold_predictions = match &plus {
             Some(p) => p.predict_folds(&inputs)?,
@@ -107,7 +107,7 @@ pub(super) fn run_fold(
         let (mut nlpd, mut err) = (0.0, 0.0);
         // Frames of a driver share the target frame: look it up once per driver.
         let mut frames: BTreeMap<&str, TargetFrame> = BTreeMap::new();
-        for (index, (s, d)) in set.iter().zip(&predictions).enumerate() {
+        for (index, (s, (d, rho))) in set.iter().zip(&predictions).enumerate() {
             let frame = match frames.get(s.driver.as_str()) {
                 Some(f) => *f,
                 None => {
@@ -128,8 +128,19 @@ pub(super) fn run_fold(
                 }
             };
             let mut areas = [0.0; 3];
-            let (inside, reliable, nll) = match (&model.calibration, &plus) {
-                (Some(c), Some(plus)) => {
+            // The calibrated prediction; with coregionalized angles and no calibration, the
+            // model's own rotated ellipses.
+            let joint = match (&model.calibration, &plus) {
+                (Some(c), None) => {
+                    Some(c.apply_joint(normalizer.stats(&s.driver, phase)?, &s.input, *d, *rho))
+                }
+                (None, _) if model.icm.is_some() => {
+                    Some(crate::conformal::CalibratedGaze::uncalibrated(*d, *rho))
+                }
+                _ => None,
+            };
+            let (inside, reliable, nll) = match (&model.calibration, &plus, joint) {
+                (Some(c), Some(plus), _) => {
                     let g = c.apply(normalizer.stats(&s.driver, phase)?, &s.input, *d);
                     let folds: Vec<_> = fold_predictions.iter().map(|f| f[index]).collect();
                     let region = plus.region(&g, &folds);
@@ -147,8 +158,7 @@ pub(super) fn run_fold(
                     }
                     (inside, reliable, g.neg_log_density(t, p))
                 }
-                (Some(c), None) => {
-                    let g = c.apply(normalizer.stats(&s.driver, phase)?, &s.input, *d);
+                (_, _, Some(g)) => {
                     let score = g.score(t, p);
                     let mut inside = [false; 3];
                     for (i, &l) in TABLE_LEVELS.iter().enumerate() {
@@ -165,7 +175,7 @@ pub(super) fn run_fold(
                     }
                     (inside, reliable, g.neg_log_density(t, p))
                 }
-                (None, _) => {
+                (_, _, None) => {
                     let regions: Vec<ConfidenceRegion> = TABLE_LEVELS
                         .iter()
                         .map(|&l| d.region(options.region, l))

@@ -185,6 +185,17 @@ pub fn evaluate(
             reason: "the calibrated preset calibrates ellipses: use the ellipse region".into(),
         });
     }
+    if options.model.params().angles == crate::model::AngleModel::Coregionalized
+        && options.region != RegionKind::Ellipse
+    {
+        return Err(StudyError::InvalidModelOption {
+            key: "region".into(),
+            value: options.region.as_str().into(),
+            reason: "coregionalized angles predict a correlated Gaussian, whose regions are \
+                     rotated ellipses: use the ellipse region"
+                .into(),
+        });
+    }
     let groups = TableGroups::from_markers(markers);
     // The fold of Fig. 5 must exist in every phase (it was clamped silently; issue 17).
     if let Some((phase, drivers)) = prepared

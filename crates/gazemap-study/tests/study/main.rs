@@ -5,6 +5,7 @@
 //! module covers one concern.
 
 mod calibration;
+mod coregional;
 mod evaluation;
 mod normalization;
 mod pose_norm;
