@@ -44,6 +44,9 @@ pub use crate::predictions::{
     CalibratedPrediction, FramePrediction, Outcome, PredictedFrame, space_name,
 };
 
+/// A prediction with the correlation of (θ, φ) ([`PhaseModel::predict_joint`]).
+type Joint = (GazeDistribution, f64);
+
 /// How a stream is normalized (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Normalization {
@@ -375,8 +378,7 @@ impl<'m> StreamPredictor<'m> {
                 e.1.push(s.normalize(pose));
             }
         }
-        let mut predicted: Vec<Option<([f64; 6], (GazeDistribution, f64))>> =
-            vec![None; buffer.len()];
+        let mut predicted: Vec<Option<([f64; 6], Joint)>> = vec![None; buffer.len()];
         for (phase, (idx, x)) in &inputs {
             let d = self.phase_model(*phase)?.predict_joint(x)?;
             for ((i, x), d) in idx.iter().zip(x).zip(d) {
@@ -747,8 +749,7 @@ impl StreamPredictor<'_> {
                 e.1.push(s.normalize(pose));
             }
         }
-        let mut predicted: Vec<Option<([f64; 6], (GazeDistribution, f64))>> =
-            vec![None; buffer.len()];
+        let mut predicted: Vec<Option<([f64; 6], Joint)>> = vec![None; buffer.len()];
         for (phase, (idx, x)) in &inputs {
             let d = self.phase_model(*phase)?.predict_joint(x)?;
             for ((i, x), d) in idx.iter().zip(x).zip(d) {
