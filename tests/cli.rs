@@ -1,19 +1,11 @@
 //! End-to-end tests of the `gazemap` binary: exit codes, messages and the documented examples.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::gazemap_at_root as gazemap;
+use support::stderr;
 
 fn example(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -6,15 +6,9 @@
 //! directory that does not exist, in every command that takes one (README's exit-code table).
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn gazemap(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the binary runs")
-}
+mod support;
+use support::gazemap_in as gazemap;
 
 #[test]
 fn a_model_path_that_is_wrong_is_exit_2_in_every_command() {

@@ -9,17 +9,9 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-fn gazemap(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::gazemap_in as gazemap;
+use support::stderr;
 
 /// A small regression data set for `gpr fit` (fits in milliseconds).
 fn write_data(path: &Path) {

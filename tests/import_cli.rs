@@ -4,17 +4,11 @@
 //! hand-derived sign cases of docs/conventions.md, the label join, and bad inputs.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use gazemap_formats::{FrameRecord, read_frames};
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
+mod support;
+use support::gazemap_at_root as gazemap;
 
 fn fixture(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -8,16 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 
-fn gazemap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gazemap"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod support;
+use support::{gazemap, stderr};
 
 /// `gazemap demo --quick` run once into a temporary directory shared by the tests.
 fn quick_demo() -> &'static (tempfile::TempDir, Output) {

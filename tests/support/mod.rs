@@ -59,3 +59,17 @@ pub fn train_small(dir: &Path, search_frames: usize) -> PathBuf {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     model
 }
+
+/// Runs the binary with `args` in the directory `dir`.
+pub fn gazemap_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gazemap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the binary runs")
+}
+
+/// Runs the binary with `args` in the repository's root (where `examples/` is).
+pub fn gazemap_at_root(args: &[&str]) -> Output {
+    gazemap_in(Path::new(env!("CARGO_MANIFEST_DIR")), args)
+}
