@@ -134,7 +134,7 @@ fn cv_plus_fold_models_never_see_the_test_driver() {
         );
     }
     // …and a model file cannot carry the fold models: train refuses.
-    let parked = parked_frames(records);
+    let parked = crate::support::parked_frames(records);
     assert!(matches!(
         options.model.fit(parked.iter(), markers, &mut |_, _, _| {}),
         Err(StudyError::InvalidModelOption { .. })
@@ -169,19 +169,10 @@ fn calibrated_coverage_and_regions_are_reported() {
     ));
 }
 
-/// The parked frames of a recording.
-fn parked_frames(records: &[FrameRecord]) -> Vec<FrameRecord> {
-    records
-        .iter()
-        .filter(|r| r.phase == Phase::Parked)
-        .cloned()
-        .collect()
-}
-
 #[test]
 fn the_calibration_travels_in_the_model_file_and_reaches_predict() {
     let (records, markers) = small_study();
-    let parked = parked_frames(records);
+    let parked = crate::support::parked_frames(records);
     let model = calibrated_options()
         .model
         .fit(parked.iter(), markers, &mut |_, _, _| {})
@@ -284,7 +275,7 @@ fn a_renumbered_car_gives_the_same_table() {
 #[test]
 fn heteroscedastic_noise_is_fitted_and_travels_in_the_model_file() {
     let (records, markers) = small_study();
-    let parked = parked_frames(records);
+    let parked = crate::support::parked_frames(records);
     let params = GazeModelParams::new(Preset::Calibrated)
         .inducing(24)
         .search_frames(800)

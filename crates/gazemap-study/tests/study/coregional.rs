@@ -3,7 +3,7 @@
 //! ICM with B and Σ diagonal gives the independent GPs' regions, bad combinations are refused,
 //! and the ICM travels in the model file.
 
-use gazemap_formats::{FrameRecord, Phase};
+use gazemap_formats::Phase;
 use gazemap_gp::{BetaMode, GpParams, Hyperparameters, IcmHyperparameters, KernelKind, Method};
 use gazemap_study::conformal::{CalibratedGaze, CalibrationOptions, ConformalMethod};
 use gazemap_study::model::IcmPart;
@@ -27,14 +27,6 @@ fn params(preset: Preset) -> GazeModelParams {
             scores_per_driver: 150,
             ..Default::default()
         })
-}
-
-fn parked(records: &[FrameRecord]) -> Vec<FrameRecord> {
-    records
-        .iter()
-        .filter(|r| r.phase == Phase::Parked)
-        .cloned()
-        .collect()
 }
 
 #[test]
@@ -64,7 +56,7 @@ fn coregionalized_angles_run_end_to_end_with_positive_definite_covariances() {
     }
     // The 2×2 covariances of a model of every training frame: positive definite, and
     // correlated (the simulated eyes move θ and φ together).
-    let frames = parked(records);
+    let frames = crate::support::parked_frames(records);
     let model = params(Preset::Calibrated)
         .check()
         .unwrap()
@@ -102,7 +94,7 @@ fn coregionalized_angles_run_end_to_end_with_positive_definite_covariances() {
 #[test]
 fn a_diagonal_icm_reproduces_the_independent_regions() {
     let (records, markers) = small_study();
-    let frames = parked(records);
+    let frames = crate::support::parked_frames(records);
     let normalizer =
         Normalizer::fit(frames.iter(), gazemap_study::NormalizationOptions::paper()).unwrap();
     let samples: Vec<Sample> = normalizer.samples(frames.iter(), markers).unwrap();
@@ -201,7 +193,7 @@ fn unsupported_combinations_are_refused() {
 #[test]
 fn the_coregionalized_model_travels_in_the_model_file() {
     let (records, markers) = small_study();
-    let frames = parked(records);
+    let frames = crate::support::parked_frames(records);
     let model = params(Preset::Calibrated)
         .check()
         .unwrap()

@@ -1,8 +1,9 @@
-//! Shared helpers: the one closeness assertion, seeded configurations, and the default study
-//! simulated once per test run.
+//! Shared helpers: the one closeness assertion, seeded configurations, the default study
+//! simulated once per test run, and the parked frames of a recording.
 
 use std::sync::OnceLock;
 
+use gazemap_formats::{FrameRecord, Phase};
 use gazemap_study::{Config, SimulatedStudy, simulate};
 
 /// Asserts `|actual − expected| ≤ tolerance`, showing both values and what they are.
@@ -41,3 +42,12 @@ sway = { rotation_sd_deg = 0.0, translation_sd_mm = 0.0, time_constant_s = 1.0 }
 sway = { rotation_sd_deg = 0.0, translation_sd_mm = 0.0, time_constant_s = 1.0 }
 vibration = { rotation_sd_deg = 0.0, translation_sd_mm = 0.0, time_constant_s = 0.05 }
 "#;
+
+/// The parked frames of a recording.
+pub fn parked_frames(records: &[FrameRecord]) -> Vec<FrameRecord> {
+    records
+        .iter()
+        .filter(|r| r.phase == Phase::Parked)
+        .cloned()
+        .collect()
+}
