@@ -215,24 +215,11 @@ fn no_labelled_frames_is_bad_input() {
 
 #[test]
 fn train_refuses_the_plus_methods_naming_the_flag_value() {
-    let (dir, _) = small_recording();
-    let frames = dir.path().join("frames.csv");
-    let markers = dir.path().join("markers.json");
     for method in ["cv-plus", "jackknife-plus", "cv-plus-frames"] {
-        let model = dir.path().join(format!("refused-{method}.model"));
-        let o = gazemap(&[
-            "train",
-            "--frames",
-            frames.to_str().unwrap(),
-            "--markers",
-            markers.to_str().unwrap(),
-            "--preset",
-            "calibrated",
-            "--conformal-method",
-            method,
-            "--out",
-            model.to_str().unwrap(),
-        ]);
+        let (o, model) = run_train(
+            &format!("refused-{method}.model"),
+            &["--preset", "calibrated", "--conformal-method", method],
+        );
         let flag = format!("--conformal-method {method}:");
         let value = format!("= {method}:");
         assert_bad_input(&o, &[&flag, &value, "evaluate (or demo) measures them"]);
@@ -250,9 +237,9 @@ fn small_model() -> &'static Path {
     MODEL.get_or_init(|| train_small("gaze.model", &[]))
 }
 
-/// Trains a light model (16 inducing points) on the small recording into `name` beside it,
-/// with `extra` flags of `gazemap train`.
-fn train_small(name: &str, extra: &[&str]) -> PathBuf {
+/// Runs `gazemap train` of a light model (16 inducing points) on the small recording into
+/// `name` beside it, with `extra` flags; returns the run and the model's path.
+fn run_train(name: &str, extra: &[&str]) -> (Output, PathBuf) {
     let (dir, _) = small_recording();
     let model = dir.path().join(name);
     let frames = dir.path().join("frames.csv");
@@ -269,7 +256,12 @@ fn train_small(name: &str, extra: &[&str]) -> PathBuf {
         model.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let o = gazemap(&args);
+    (gazemap(&args), model)
+}
+
+/// [`run_train`], which must succeed; the model's path.
+fn train_small(name: &str, extra: &[&str]) -> PathBuf {
+    let (o, model) = run_train(name, extra);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     model
 }
@@ -754,20 +746,9 @@ fn train_with_coregionalized_angles_then_predict_and_refuse_bad_combinations() {
             &["jackknife method with --angles coregionalized"][..],
         ),
     ] {
-        let out = dir.path().join("refused.model");
-        let mut args = vec![
-            "train",
-            "--frames",
-            frames.to_str().unwrap(),
-            "--markers",
-            markers.to_str().unwrap(),
-            "--angles",
-            "coregionalized",
-            "--out",
-            out.to_str().unwrap(),
-        ];
+        let mut args = vec!["--angles", "coregionalized"];
         args.extend_from_slice(extra);
-        let o = gazemap(&args);
+        let (o, out) = run_train("refused.model", &args);
         assert_bad_input(&o, needles);
         assert!(!out.exists());
     }
