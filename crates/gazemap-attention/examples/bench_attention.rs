@@ -149,6 +149,32 @@ fn main() {
         replays as f64 / sample.len() as f64,
         repairs as f64 / sample.len() as f64
     );
+    let (contours, fallbacks, evaluations) = work.contour_counters();
+    println!(
+        "zone masses by contours: {contours} frames, {fallbacks:?} handed to the columns (unsupported, wide, seam, topology), {:.1} boundary points per contour frame",
+        evaluations as f64 / contours.max(1) as f64
+    );
+    // The contours (with their fallback) against the columns alone, on the same frames,
+    // alternating, the least of 3 runs each (other sessions share the cores).
+    let mut best = [f64::INFINITY; 2];
+    for _ in 0..3 {
+        for (k, mut w) in [MassWorkspace::default(), MassWorkspace::columns_only()]
+            .into_iter()
+            .enumerate()
+        {
+            let ((), _, cpu) = timed(|| {
+                for f in &sample {
+                    std::hint::black_box(zones.masses_of_frame(f, &mut w));
+                }
+            });
+            best[k] = best[k].min(cpu);
+        }
+    }
+    println!(
+        "zone masses, least of 3 alternating runs: {:.2} µs CPU per frame (contours where they apply), {:.2} µs (columns only), one thread",
+        best[0] * 1e6 / sample.len() as f64,
+        best[1] * 1e6 / sample.len() as f64,
+    );
     // Consecutive frames, as a recording streams them; the least of 3 repetitions (other
     // sessions share the cores).
     let mut consecutive = MassWorkspace::default();

@@ -37,6 +37,7 @@ use crate::AttentionError;
 
 mod column;
 mod columns;
+mod contour;
 mod converged;
 mod kinks;
 mod quadrature;

@@ -36,6 +36,7 @@ use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Vector3};
 
 use super::column::{ColumnScratch, Columns, atan2_fast};
+use super::contour::{self, ContourScratch};
 use super::converged::{CONVERGED, simpson_all};
 use super::kinks::{CellGeometry, Kink};
 use super::quadrature::GridWorkspace;
@@ -82,10 +83,34 @@ pub struct MassWorkspace {
     breaks: Vec<(f64, bool)>,
     /// Columns evaluated (a counter for the benchmark).
     columns: usize,
+    /// The contour method's buffers and counters (module `zones::contour`).
+    contour: ContourScratch,
+    /// The columns even where the contours apply (the tests of the columns, the benchmark).
+    force_columns: bool,
     breaks_total: usize,
 }
 
 impl MassWorkspace {
+    /// A workspace whose masses always take the columns (module `zones::columns`), the
+    /// contours' fallback: for the benchmark and the tests.
+    pub fn columns_only() -> Self {
+        Self {
+            force_columns: true,
+            ..Self::default()
+        }
+    }
+
+    /// The contour method's counters since the workspace was made: frames it gave, frames it
+    /// handed to the columns (unsupported zones or map, a mean near a model-space pole, a
+    /// boundary across the chart's seam, a degenerate cell), and boundary points evaluated.
+    pub fn contour_counters(&self) -> (usize, [usize; 4], usize) {
+        (
+            self.contour.frames,
+            self.contour.fallbacks,
+            self.contour.evaluations,
+        )
+    }
+
     /// The benchmark's counters, since the workspace was made: columns evaluated, frames whose
     /// kinks were found again (a new head position or frame map), and breaks of the θ
     /// quadrature (pieces' ends).
@@ -188,6 +213,20 @@ impl ZoneSet {
         };
         if !work.exhaustive && centre.margin > lipschitz * DISK * sd_max {
             out[centre.zone] = 1.0;
+            return;
+        }
+        if !work.converged
+            && !work.force_columns
+            && contour::masses(
+                self,
+                g,
+                frame,
+                &work.units,
+                lipschitz * sd_max,
+                &mut work.contour,
+                out,
+            )
+        {
             return;
         }
         let (scale, model) = (
@@ -768,7 +807,10 @@ mod tests {
             assert!((a.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             for (x, y) in a.iter().zip(&b) {
                 worst = worst.max((x - y).abs());
-                assert!((x - y).abs() < 1e-3, "{g:?} {frame:?}: {a:?} vs {b:?}");
+                assert!(
+                    (x - y).abs() < 1e-3,
+                    "{g:?} {frame:?} {head:?}: {a:?} vs {b:?}"
+                );
             }
         }
         eprintln!("largest difference pieces − converged: {worst:.2e}");
@@ -813,8 +855,8 @@ mod tests {
         for (set, degenerate) in [(&study, false), (&lattice, true)] {
             let zones = ZoneSet::from_markers(set).unwrap();
             let ids: Vec<u32> = set.iter().map(|m| m.id).collect();
-            let mut work = MassWorkspace::default();
-            let mut walked = MassWorkspace::default();
+            let mut work = MassWorkspace::columns_only();
+            let mut walked = MassWorkspace::columns_only();
             walked.scratch.no_replay = true;
             let (mut a, mut b) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
             for case in 0..40 {

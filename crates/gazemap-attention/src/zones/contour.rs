@@ -1,0 +1,665 @@
+//! The zone masses by contour integrals over the marker cells' boundaries (the method of
+//! [`ZoneSet::masses_of`] for marker cells; the columns of module `columns` are its fallback
+//! and, converged, its reference).
+//!
+//! **The identity.** In the whitened plane `z = L⁻¹((θ, φ) − μ)` of the predicted Gaussian
+//! (`LLᵀ` its covariance), the standard normal's mass in a region R is, by Green's theorem with
+//! the radial field whose divergence is the density,
+//! `(1/2π) ∮_∂R (1 − e^{−|z|²/2}) dα`, α the polar angle of z, over the positively oriented
+//! boundary. Along a boundary curve `z(s)` the integrand is `g(|z|²) (z × z')` with
+//! `g(t) = (1 − e^{−t/2}) / t` (entire), so it is smooth everywhere, through the mean too, and
+//! where the boundary is farther than [`FAR`] from the mean it is `dα` to 1e-7: a closed form
+//! (the angle the piece subtends).
+//!
+//! **The boundaries.** A marker's cell is the set of directions (driver-camera frame, seen
+//! from the head) closer to it than to any other marker and within the cut-off c. In the
+//! gnomonic chart at the marker's direction `u` (basis `e1, e2`, `e1 × e2 = u`) the Voronoi
+//! half-spaces of the markers within 2c are half-planes and the cut-off is the disk of radius
+//! tan c: the cell is a convex polygon clipped by a disk, so its boundary is a cyclic list of
+//! great-circle arcs (an edge shared with marker j) and cut-off arcs, counter-clockwise about
+//! `u`. Each is a curve `d(s) = C + cos s·A + sin s·B` that stays one under the linear map to
+//! model space (the frame's map of angles), then `θ = atan2(−d_x, −d_z)` (the branch within π
+//! of μθ), `φ = atan2(d_y, |d_xz|)`, with their derivatives in closed form. The chart and the
+//! maps preserve orientation, so a zone's mass is the sum of its cells' contour integrals: an
+//! edge between two cells of one zone is never integrated, an edge between zones once (+ to
+//! one, − to the other), "elsewhere" is the rest.
+//!
+//! **The quadrature.** Each curve is bisected (in s) while the whitened length of a part,
+//! estimated by the chord through its middle, exceeds [`LEAF`], and each part takes five-point
+//! Gauss–Legendre (its middle is the centre node): exact for degree 9, about 1e-9 for a part
+//! of whitened length 2 (the integrand varies on the Gaussian's scale, 1). A part that stays
+//! farther than [`FAR`] takes the closed form.
+//!
+//! **Where it does not apply** (the caller falls back to the columns): no "elsewhere" zone,
+//! markers closer than 1e-6 rad, a cut-off of 60° or more, a mean within 4.5 σ of a model-space
+//! pole (the mass beyond the chart would be lost), a boundary that crosses the chart's seam
+//! (θ = μθ ± π) or its pole within the Gaussian (the bisection does not converge), and any
+//! zone out of [−1e-6, 1 + 1e-6]. A cell certainly farther than [`SKIP`] from the mean (its
+//! marker's angle less the cut-off, over the σ and the map's Lipschitz constant) is not built.
+
+use std::f64::consts::{PI, TAU};
+
+use gazemap_study::model::TargetFrame;
+use nalgebra::{Rotation3, Vector3};
+
+use super::column::atan2_fast;
+use super::{AngleGaussian, ZoneSet, to_camera};
+
+/// Whitened radius beyond which a part of a boundary takes the closed form `Δα` (the
+/// integrand's `e^{−r²/2}` there is below 5.3e-7).
+const FAR: f64 = 5.4;
+/// Whitened distance beyond which a cell is not built (its mass is below 1e-10).
+const SKIP: f64 = 7.0;
+/// Largest whitened length of a part integrated by one five-point Gauss–Legendre rule.
+const LEAF: f64 = 2.0;
+/// Most bisections of a curve (a part still longer is a seam or pole crossing: fallback).
+const MAX_DEPTH: u32 = 16;
+/// No Voronoi neighbour (an edge of the chart's initial square).
+const NONE: usize = usize::MAX;
+
+/// Five-point Gauss–Lobatto on [−1, 1]: the interior nodes ±√(3/7) (and 0, ±1), and the
+/// weights of the ends, of ±√(3/7) and of the centre (Abramowitz & Stegun 25.4.32).
+const LOBATTO_X: f64 = 0.654_653_670_707_977_1;
+const LOBATTO_W: [f64; 3] = [0.1, 49.0 / 90.0, 32.0 / 45.0];
+
+/// Why a frame's masses were handed to the columns.
+#[derive(Debug, Clone, Copy)]
+enum Fallback {
+    /// No "elsewhere", a cut-off of 60° or more, coincident markers, a degenerate map.
+    Unsupported,
+    /// A spread beyond θ = μθ ± π (σθ over 40°).
+    Wide,
+    /// A boundary's bisection did not end (it crosses the chart's seam or pole).
+    Bisection,
+    /// A cell's boundary with the disk was not a proper cycle, or a zone's mass out of range.
+    Topology,
+}
+
+/// Reusable buffers and counters of the contour masses.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ContourScratch {
+    poly: Vec<([f64; 2], usize)>,
+    next: Vec<([f64; 2], usize)>,
+    cycle: Vec<([f64; 2], [f64; 2], Edge)>,
+    vertices: Vec<Option<At>>,
+    near: Vec<bool>,
+    branches: Vec<(f64, [f64; PLANES])>,
+    /// Frames whose masses the contours gave.
+    pub(crate) frames: usize,
+    /// Frames handed to the columns, by [`Fallback`].
+    pub(crate) fallbacks: [usize; 4],
+    /// Points of the boundaries evaluated.
+    pub(crate) evaluations: usize,
+}
+
+/// What a piece of a cell's boundary is: an edge shared with a marker (or the chart's
+/// initial square, [`NONE`]), or an arc of the cut-off circle.
+#[derive(Debug, Clone, Copy)]
+enum Edge {
+    Shared(usize),
+    Cap,
+    /// The whole cut-off circle (a cell the disk is inside of).
+    Circle,
+}
+
+/// One Gaussian of the model-angle plane, whitened: `z1 = (θ − μθ)/σθ`,
+/// `z2 = k((φ − μφ)/σφ − ρ z1)`, `k = 1/√(1 − ρ²)`.
+#[derive(Debug, Clone, Copy)]
+struct Plane {
+    mu: (f64, f64),
+    inv_sd: (f64, f64),
+    rho: f64,
+    k: f64,
+}
+
+/// Most Gaussians integrated at once: the prediction and its reflections across both poles.
+const PLANES: usize = 3;
+
+/// The Gaussians integrated over the cells (the prediction, and its reflections across the
+/// model poles where they carry mass) and the branch of θ of the cell being integrated:
+/// `(centre − π, centre + π]`.
+struct Whitening {
+    planes: [Plane; PLANES],
+    n: usize,
+    centre: f64,
+}
+
+/// A curve of model-space directions (not unit): `d(s) = c + cos s·a + sin s·b`.
+struct Curve {
+    c: Vector3<f64>,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+}
+
+/// The map of camera directions to model-space directions (not unit): the inverse of the
+/// frame's map of angles.
+enum ModelMap {
+    Identity,
+    Rotate(Rotation3<f64>),
+    Scale(Vector3<f64>),
+}
+
+impl ModelMap {
+    fn apply(&self, v: Vector3<f64>) -> Vector3<f64> {
+        match self {
+            ModelMap::Identity => v,
+            ModelMap::Rotate(r) => r * v,
+            ModelMap::Scale(inv) => v.component_mul(inv),
+        }
+    }
+}
+
+/// A whitened point (one per Gaussian) with what its slope along a curve needs: θ in the
+/// cell's branch, the model direction and its squared and plain distance from the model's y
+/// axis.
+#[derive(Debug, Clone, Copy)]
+struct At {
+    z: [[f64; 2]; PLANES],
+    theta: f64,
+    d: Vector3<f64>,
+    xz2: f64,
+    xz: f64,
+}
+
+/// A point of a curve: where it is (in each Gaussian's whitened plane), and the integrand
+/// there (summed over the Gaussians).
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    z: [[f64; 2]; PLANES],
+    flux: f64,
+}
+
+/// `a + 2πk` nearest to `centre`.
+fn wrap_near(a: f64, centre: f64) -> f64 {
+    a - TAU * ((a - centre) / TAU).round()
+}
+
+impl Whitening {
+    /// Integrates the next cell in the branch of θ around `centre`.
+    fn set_centre(&mut self, centre: f64) {
+        self.centre = centre;
+        for p in &mut self.planes[..self.n] {
+            p.mu.0 = wrap_near(p.mu.0, centre);
+        }
+    }
+
+    /// The whitened points of the model direction `d` (not unit).
+    fn point(&self, d: Vector3<f64>) -> At {
+        let xz2 = d.x * d.x + d.z * d.z;
+        let xz = xz2.sqrt();
+        let mut theta = atan2_fast(-d.x, -d.z);
+        if theta - self.centre > PI {
+            theta -= TAU;
+        } else if theta - self.centre <= -PI {
+            theta += TAU;
+        }
+        let phi = atan2_fast(d.y, xz);
+        let mut z = [[0.0; 2]; PLANES];
+        for (z, p) in z.iter_mut().zip(&self.planes[..self.n]) {
+            let z1 = (theta - p.mu.0) * p.inv_sd.0;
+            *z = [z1, p.k * ((phi - p.mu.1) * p.inv_sd.1 - p.rho * z1)];
+        }
+        At {
+            z,
+            theta,
+            d,
+            xz2,
+            xz,
+        }
+    }
+
+    /// The integrand at `at` along the model-direction derivative `dd`.
+    fn node(&self, at: &At, dd: Vector3<f64>) -> Node {
+        let d = &at.d;
+        let t1 = (d.z * dd.x - d.x * dd.z) / at.xz2;
+        let p1 = (at.xz * dd.y - d.y * (d.x * dd.x + d.z * dd.z) / at.xz) / (at.xz2 + d.y * d.y);
+        let mut total = 0.0;
+        for (z, p) in at.z.iter().zip(&self.planes[..self.n]) {
+            let dz1 = t1 * p.inv_sd.0;
+            total += flux(*z, [dz1, p.k * (p1 * p.inv_sd.1 - p.rho * dz1)]);
+        }
+        Node {
+            z: at.z,
+            flux: total,
+        }
+    }
+
+    /// The node of curve `k` at the parameter whose (cos, sin) is `(cs, sn)`.
+    fn at(&self, k: &Curve, (cs, sn): (f64, f64)) -> Node {
+        let at = self.point(k.c + k.a * cs + k.b * sn);
+        self.node(&at, k.b * cs - k.a * sn)
+    }
+
+    /// `∫ (1 − e^{−|z|²/2}) dα` along `k` from `s0` to `s1` (nodes `n0`, `n1` there),
+    /// bisected while a part is longer than [`LEAF`]; `None` where the bisection does not end.
+    fn integral(
+        &self,
+        k: &Curve,
+        (s0, s1): (f64, f64),
+        (n0, n1): (Node, Node),
+        depth: u32,
+        evaluations: &mut usize,
+    ) -> Option<f64> {
+        // A part whose ends are far apart less than from the mean (a chord of an arc of at
+        // most a quarter turn: the arc bulges by at most a quarter of its chord).
+        if (0..self.n).all(|p| {
+            let (z0, z1) = (n0.z[p], n1.z[p]);
+            norm(z0).min(norm(z1)) - 0.75 * dist(z0, z1) > FAR
+        }) {
+            return Some(
+                (0..self.n)
+                    .map(|p| cross(n0.z[p], n1.z[p]).atan2(dot(n0.z[p], n1.z[p])))
+                    .sum(),
+            );
+        }
+        let sm = 0.5 * (s0 + s1);
+        let (sn, cs) = sm.sin_cos();
+        let nm = self.at(k, (cs, sn));
+        *evaluations += 1;
+        // The part's whitened length and nearest approach, the worst over the Gaussians.
+        let (mut length, mut far) = (0.0f64, true);
+        for p in 0..self.n {
+            let (z0, zm, z1) = (n0.z[p], nm.z[p], n1.z[p]);
+            let l = dist(z0, zm) + dist(zm, z1);
+            length = length.max(l);
+            far &= norm(z0).min(norm(zm)).min(norm(z1)) - 0.5 * l > FAR;
+        }
+        if far {
+            // Δα: the part subtends less than π (it stays farther than its length).
+            return Some(
+                (0..self.n)
+                    .map(|p| cross(n0.z[p], n1.z[p]).atan2(dot(n0.z[p], n1.z[p])))
+                    .sum(),
+            );
+        }
+        if length > LEAF {
+            if depth >= MAX_DEPTH {
+                return None;
+            }
+            let left = self.integral(k, (s0, sm), (n0, nm), depth + 1, evaluations)?;
+            let right = self.integral(k, (sm, s1), (nm, n1), depth + 1, evaluations)?;
+            return Some(left + right);
+        }
+        // Five-point Lobatto: the ends, the middle and ±√(3/7) of the half-width.
+        let h = 0.5 * (s1 - s0);
+        let (sx, cx) = (LOBATTO_X * h).sin_cos();
+        let left = self.at(k, (cs * cx + sn * sx, sn * cx - cs * sx));
+        let right = self.at(k, (cs * cx - sn * sx, sn * cx + cs * sx));
+        *evaluations += 2;
+        let v = h
+            * (LOBATTO_W[0] * (n0.flux + n1.flux)
+                + LOBATTO_W[1] * (left.flux + right.flux)
+                + LOBATTO_W[2] * nm.flux);
+        v.is_finite().then_some(v)
+    }
+}
+
+/// The integrand `g(|z|²) (z × z')`, `g(t) = (1 − e^{−t/2}) / t` (its series near 0).
+fn flux(z: [f64; 2], dz: [f64; 2]) -> f64 {
+    let t = z[0] * z[0] + z[1] * z[1];
+    let g = if t < 1e-4 {
+        0.5 - t / 8.0 + t * t / 48.0
+    } else if t < 0.5 {
+        -(-0.5 * t).exp_m1() / t
+    } else {
+        (1.0 - (-0.5 * t).exp()) / t
+    };
+    g * cross(z, dz)
+}
+
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+fn norm(a: [f64; 2]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    norm([a[0] - b[0], a[1] - b[1]])
+}
+
+/// Clips the convex polygon `poly` (vertices with the neighbour of the edge that starts at
+/// each) by the half-plane `n·x ≤ b`, whose line is an edge shared with marker `j`.
+fn clip(
+    poly: &mut Vec<([f64; 2], usize)>,
+    next: &mut Vec<([f64; 2], usize)>,
+    n: [f64; 2],
+    b: f64,
+    j: usize,
+) {
+    next.clear();
+    let m = poly.len();
+    for k in 0..m {
+        let (v, tag) = poly[k];
+        let (w, _) = poly[(k + 1) % m];
+        let (fv, fw) = (dot(n, v) - b, dot(n, w) - b);
+        let at = |t: f64| [v[0] + t * (w[0] - v[0]), v[1] + t * (w[1] - v[1])];
+        match (fv <= 0.0, fw <= 0.0) {
+            (true, true) => next.push((v, tag)),
+            (true, false) => {
+                next.push((v, tag));
+                next.push((at(fv / (fv - fw)), j));
+            }
+            (false, true) => next.push((at(fv / (fv - fw)), tag)),
+            (false, false) => {}
+        }
+    }
+    std::mem::swap(poly, next);
+}
+
+/// The zone masses of `g` by the cells' contours into `out` (sums to 1), or `false` where the
+/// method does not apply (module docs) and the caller takes the columns. `units`: the unit
+/// directions from the head to the markers (camera frame); `reach`: the largest principal σ
+/// times the Lipschitz constant of the map from model to camera directions.
+pub(super) fn masses(
+    zones: &ZoneSet,
+    g: &AngleGaussian,
+    frame: &TargetFrame,
+    units: &[Vector3<f64>],
+    reach: f64,
+    s: &mut ContourScratch,
+    out: &mut [f64],
+) -> bool {
+    match masses_or_none(zones, g, frame, units, reach, s, out) {
+        Ok(()) => {
+            s.frames += 1;
+            true
+        }
+        Err(why) => {
+            s.fallbacks[why as usize] += 1;
+            out.iter_mut().for_each(|v| *v = 0.0);
+            false
+        }
+    }
+}
+
+fn masses_or_none(
+    zones: &ZoneSet,
+    g: &AngleGaussian,
+    frame: &TargetFrame,
+    units: &[Vector3<f64>],
+    reach: f64,
+    s: &mut ContourScratch,
+    out: &mut [f64],
+) -> Result<(), Fallback> {
+    let elsewhere = zones.elsewhere.ok_or(Fallback::Unsupported)?;
+    let d = &g.dist;
+    let c = zones.cutoff_rad;
+    if c >= PI / 3.0 || units.len() != zones.marker_zone.len() {
+        return Err(Fallback::Unsupported);
+    }
+    // The mass beyond θ = μθ ± π would be lost.
+    if PI < 4.5 * d.sd_theta {
+        return Err(Fallback::Wide);
+    }
+    let map = match frame {
+        TargetFrame::Camera => ModelMap::Identity,
+        TargetFrame::Rotated(r) => ModelMap::Rotate(r.inverse()),
+        TargetFrame::Scaled(sc) if sc.min() > 0.0 => ModelMap::Scale(sc.map(|x| 1.0 / x)),
+        TargetFrame::Scaled(_) => return Err(Fallback::Unsupported),
+    };
+    let to_model = |v: Vector3<f64>| map.apply(v);
+    // Beyond a pole (φ = ∓π/2) the plane's directions are those of (θ + π, ∓π − φ): the mass
+    // there is that of the reflected Gaussian (mean (μθ + π, ∓π − μφ), correlation −ρ) over
+    // the chart, integrated with the prediction where it is within 6 σφ of the pole.
+    let plane = |mu, rho: f64| Plane {
+        mu,
+        inv_sd: (1.0 / d.sd_theta, 1.0 / d.sd_phi),
+        rho,
+        k: 1.0 / (1.0 - rho * rho).sqrt(),
+    };
+    let mut w = Whitening {
+        planes: [plane((d.theta, d.phi), g.rho); PLANES],
+        n: 1,
+        centre: d.theta,
+    };
+    for pole in [-0.5 * PI, 0.5 * PI] {
+        if (pole - d.phi).abs() < 4.5 * d.sd_phi {
+            w.planes[w.n] = plane((d.theta + PI, 2.0 * pole - d.phi), -g.rho);
+            w.n += 1;
+        }
+    }
+    let (st, ct) = d.theta.sin_cos();
+    let (sp, cp) = d.phi.sin_cos();
+    let mean = to_camera(frame, -cp * st, sp, -cp * ct);
+    let (cos_2c, tan_c, (sin_c, cos_c)) = ((2.0 * c).cos(), c.tan(), c.sin_cos());
+    s.near.clear();
+    // Within SKIP·reach of the cut-off circle: the marker's angle to the mean at most
+    // c + SKIP·reach.
+    let near_cos = (c + SKIP * reach).min(PI).cos();
+    s.near.extend(units.iter().map(|u| mean.dot(u) >= near_cos));
+    // Each cell is integrated in the branch of θ around its marker's (nearest μθ): its
+    // boundary then never crosses the branch's seam unless it winds around a pole.
+    // Two cells share an edge's integral only if their branches agree: the same branch of
+    // every Gaussian's mean, and centres within π/2.
+    s.branches.clear();
+    s.branches.extend(units.iter().map(|u| {
+        let m = to_model(*u);
+        let centre = wrap_near((-m.x).atan2(-m.z), d.theta);
+        let mut means = [0.0; PLANES];
+        for (mean, p) in means.iter_mut().zip(&w.planes[..w.n]) {
+            *mean = wrap_near(p.mu.0, centre);
+        }
+        (centre, means)
+    }));
+
+    out.iter_mut().for_each(|v| *v = 0.0);
+    let zone_of = &zones.marker_zone;
+    let mut evaluations = 0;
+    for (i, u) in units.iter().enumerate() {
+        if !s.near[i] {
+            continue;
+        }
+        w.set_centre(s.branches[i].0);
+        // The gnomonic chart at u.
+        let helper = if u.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = u.cross(&helper).normalize();
+        let e2 = u.cross(&e1);
+        let big = 1.5 * tan_c;
+        s.poly.clear();
+        s.poly.extend([
+            ([-big, -big], NONE),
+            ([big, -big], NONE),
+            ([big, big], NONE),
+            ([-big, big], NONE),
+        ]);
+        for (j, v) in units.iter().enumerate() {
+            let cij = u.dot(v);
+            if j == i || cij <= cos_2c {
+                continue;
+            }
+            if 1.0 - cij < 1e-12 {
+                return Err(Fallback::Unsupported);
+            }
+            // (u + x1 e1 + x2 e2)·(u − v) ≥ 0.
+            clip(
+                &mut s.poly,
+                &mut s.next,
+                [e1.dot(v), e2.dot(v)],
+                1.0 - cij,
+                j,
+            );
+        }
+        // The cell's boundary as a cycle of pieces: the polygon's edges inside the disk
+        // |x| ≤ tan c, and the cut-off arcs from where it leaves the disk to where it enters
+        // again (counter-clockwise); the whole circle when the polygon holds the disk.
+        s.cycle.clear();
+        let m = s.poly.len();
+        let (mut exit, mut first_entry): (Option<[f64; 2]>, Option<usize>) = (None, None);
+        for e in 0..m {
+            let (a, j) = s.poly[e];
+            let (b, _) = s.poly[(e + 1) % m];
+            let dv = [b[0] - a[0], b[1] - a[1]];
+            let (qa, qb, qc) = (dot(dv, dv), dot(a, dv), dot(a, a) - tan_c * tan_c);
+            let disc = qb * qb - qa * qc;
+            if qa <= 0.0 || disc <= 0.0 {
+                continue;
+            }
+            let root = disc.sqrt();
+            let (l0, l1) = (((-qb - root) / qa).max(0.0), ((-qb + root) / qa).min(1.0));
+            if l0 >= l1 {
+                continue;
+            }
+            let at = |t: f64| [a[0] + t * dv[0], a[1] + t * dv[1]];
+            let (x0, x1) = (at(l0), at(l1));
+            if l0 > 0.0 {
+                match exit.take() {
+                    Some(from) => s.cycle.push((from, x0, Edge::Cap)),
+                    None if first_entry.is_none() => first_entry = Some(s.cycle.len()),
+                    None => return Err(Fallback::Topology),
+                }
+            } else if exit.is_some() {
+                return Err(Fallback::Topology);
+            }
+            s.cycle.push((x0, x1, Edge::Shared(j)));
+            if l1 < 1.0 {
+                exit = Some(x1);
+            }
+        }
+        match (exit, first_entry) {
+            (Some(from), Some(k)) => {
+                let to = s.cycle[k].0;
+                s.cycle.push((from, to, Edge::Cap));
+            }
+            (None, None) => {}
+            _ => return Err(Fallback::Topology),
+        }
+        if s.cycle.is_empty() {
+            if s.poly.iter().any(|(x, _)| dot(*x, *x) <= tan_c * tan_c) {
+                continue;
+            }
+            s.cycle.push(([tan_c, 0.0], [tan_c, 0.0], Edge::Circle));
+        }
+        // Each vertex's whitened point once (a piece's end is the next one's start).
+        let n = s.cycle.len();
+        s.vertices.clear();
+        s.vertices.resize(n, None);
+        let on_sphere = |x: [f64; 2]| (u + e1 * x[0] + e2 * x[1]).normalize();
+        let cap = Curve {
+            c: to_model(u * cos_c),
+            a: to_model(e1 * sin_c),
+            b: to_model(e2 * sin_c),
+        };
+        for p in 0..n {
+            let (x0, x1, edge) = s.cycle[p];
+            let owner = zone_of[i];
+            // An edge shared with a built cell of the same branches is integrated once: by
+            // the lower marker, for both zones (never within one zone). Otherwise (marker j's
+            // cell not built, or integrated in another branch of θ) each cell integrates it
+            // for itself.
+            let (bi, branches) = (s.branches[i], &s.branches);
+            let shared = |j: usize| {
+                s.near[j] && branches[j].1 == bi.1 && (branches[j].0 - bi.0).abs() < 0.5 * PI
+            };
+            let other = match edge {
+                Edge::Shared(j) if j == NONE || (shared(j) && (zone_of[j] == owner || j < i)) => {
+                    continue;
+                }
+                Edge::Shared(j) => shared(j).then_some(zone_of[j]),
+                Edge::Cap | Edge::Circle => None,
+            };
+            let q = (p + 1) % n;
+            for v in [p, q] {
+                if s.vertices[v].is_none() {
+                    s.vertices[v] = Some(w.point(to_model(on_sphere(s.cycle[v].0))));
+                    evaluations += 1;
+                }
+            }
+            let (v0, v1) = (s.vertices[p].unwrap(), s.vertices[q].unwrap());
+            // An edge counted for marker j's zone too must be in j's branch of θ as well.
+            if let (Edge::Shared(j), Some(_)) = (edge, other)
+                && [v0.theta, v1.theta]
+                    .iter()
+                    .any(|t| (t - s.branches[j].0).abs() >= PI)
+            {
+                return Err(Fallback::Topology);
+            }
+            let value = match edge {
+                Edge::Shared(_) => {
+                    // The great-circle arc from x0 to x1: cos s·p0 + sin s·q, s ∈ [0, Ω].
+                    let (p0, p1) = (on_sphere(x0), on_sphere(x1));
+                    let along = p1 - p0 * p0.dot(&p1);
+                    let (sin_o, cos_o) = (along.norm(), p0.dot(&p1));
+                    let Some(dir) = along.try_normalize(1e-15) else {
+                        continue;
+                    };
+                    let k = Curve {
+                        c: Vector3::zeros(),
+                        a: to_model(p0),
+                        b: to_model(dir),
+                    };
+                    let ends = (w.node(&v0, k.b), w.node(&v1, k.b * cos_o - k.a * sin_o));
+                    let omega = sin_o.atan2(cos_o);
+                    w.integral(&k, (0.0, omega), ends, 0, &mut evaluations)
+                }
+                Edge::Cap | Edge::Circle => {
+                    // The cut-off circle cos c·u + sin c (cos s·e1 + sin s·e2), in parts of at
+                    // most a quarter turn.
+                    let from = x0[1].atan2(x0[0]);
+                    let to = match edge {
+                        Edge::Circle => from + TAU,
+                        _ => from + (x1[1].atan2(x1[0]) - from).rem_euclid(TAU),
+                    };
+                    let parts = ((to - from) / (0.5 * PI)).ceil().max(1.0) as usize;
+                    let step = (to - from) / parts as f64;
+                    let tangent = |sc: (f64, f64)| cap.b * sc.0 - cap.a * sc.1;
+                    let (c0, c1) = (
+                        (x0[0] / tan_c, x0[1] / tan_c),
+                        (x1[0] / tan_c, x1[1] / tan_c),
+                    );
+                    let mut start = w.node(&v0, tangent(c0));
+                    let mut total = Some(0.0);
+                    for part in 0..parts {
+                        let a = from + part as f64 * step;
+                        let end = if part + 1 == parts {
+                            w.node(&v1, tangent(c1))
+                        } else {
+                            let (sn, cs) = (a + step).sin_cos();
+                            evaluations += 1;
+                            w.at(&cap, (cs, sn))
+                        };
+                        total = total
+                            .zip(w.integral(&cap, (a, a + step), (start, end), 0, &mut evaluations))
+                            .map(|(t, v)| t + v);
+                        start = end;
+                    }
+                    total
+                }
+            }
+            .ok_or(Fallback::Bisection)?;
+            out[owner] += value;
+            if let Some(o) = other {
+                out[o] -= value;
+            }
+        }
+    }
+    s.evaluations += evaluations;
+    let mut total = 0.0;
+    for (z, v) in out.iter_mut().enumerate() {
+        if z == elsewhere {
+            continue;
+        }
+        *v /= TAU;
+        if !(-1e-6..=1.0 + 1e-6).contains(v) {
+            return Err(Fallback::Topology);
+        }
+        *v = v.max(0.0);
+        total += *v;
+    }
+    if total > 1.0 + 1e-6 {
+        return Err(Fallback::Topology);
+    }
+    out[elsewhere] = (1.0 - total).max(0.0);
+    let sum: f64 = out.iter().sum();
+    out.iter_mut().for_each(|v| *v /= sum);
+    Ok(())
+}
