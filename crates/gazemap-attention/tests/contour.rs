@@ -7,6 +7,12 @@
 //! rounding), and on cell boundaries, at markers and for narrow distributions. Every case's
 //! masses are finite, non-negative and sum to 1, and the contour counters say which method gave
 //! them (the contours, one of their fallbacks, or the single-zone shortcut before either).
+//!
+//! Known failures, each reduced to its smallest case and ignored until the method is fixed: a
+//! mean whose θ is exactly a marker's with the reflected Gaussian on loses up to 2.4e-2 to
+//! "elsewhere" (`a_mean_exactly_pi_from_the_reflected_mean`), and the columns (the contours'
+//! fallback) miss up to 3.4e-3 at cut-offs of 30° and more
+//! (`the_columns_miss_mass_at_wide_cut_offs`).
 
 use gazemap_attention::{AngleGaussian, MassWorkspace, ZoneSet};
 use gazemap_formats::{Marker, MarkerGroup, MarkerSet, ZoneRole, ZoneSpec, ZonesFile};
@@ -793,4 +799,236 @@ fn without_elsewhere_the_columns_give_the_masses() {
     // The columns-only workspace never asks the contours.
     assert_eq!(columns.contour_counters().0, 0);
     assert_eq!(columns.contour_counters().1, [0; 4]);
+}
+
+/// Means exactly on the boundary of two zones' cells (found by bisection between the two
+/// markers' model angles), exactly on the cut-off circle (between an outer marker's cell and
+/// "elsewhere"), exactly at a Voronoi vertex of three zones and exactly at a marker, with very
+/// narrow (σ = 0.5°), narrow and elongated, and moderate Gaussians, in the four kinds of frame,
+/// each within 1e-3 of the converged columns. A narrow Gaussian on a boundary or the cut-off
+/// circle splits about evenly; at a vertex of three zones it has mass in all three. `gear`:
+/// only the means whose θ is the gear lever's (at it, and on its cut-off circle straight
+/// below it, toward the camera's floor and the model pole), or all the others.
+fn edge_cases(gear: bool) {
+    let markers = study_markers();
+    let zones = ZoneSet::from_markers(&markers).unwrap();
+    let head = Point3::new(0.0, 0.05, 0.75);
+    let mut units = Vec::new();
+    zones.marker_directions(&head, &mut units);
+    let ids: Vec<u32> = markers.iter().map(|m| m.id).collect();
+    let unit = |id: u32| units[ids.iter().position(|&i| i == id).unwrap()];
+    let zone_of = |id: u32| zones.zone_of_marker(id).unwrap();
+    // Voronoi vertices of three zones within the cut-off: the spherical circumcentres of
+    // three markers of different zones nearer to them than to any other marker.
+    let mut vertices = Vec::new();
+    for (a, &i) in ids.iter().enumerate() {
+        for (b, &j) in ids.iter().enumerate().skip(a + 1) {
+            for &k in &ids[b + 1..] {
+                let (zi, zj, zk) = (zone_of(i), zone_of(j), zone_of(k));
+                if zi == zj || zj == zk || zi == zk {
+                    continue;
+                }
+                let (u, v, w) = (unit(i), unit(j), unit(k));
+                let mut n = (v - u).cross(&(w - u)).normalize();
+                if n.dot(&u) < 0.0 {
+                    n = -n;
+                }
+                let r = n.dot(&u);
+                let nearest = units.iter().map(|x| n.dot(x)).fold(-1.0, f64::max);
+                if r >= nearest - 1e-12 && r > zones.cutoff_rad().cos() {
+                    vertices.push(n);
+                }
+            }
+        }
+    }
+    assert!(
+        vertices.len() >= 2,
+        "{} Voronoi vertices of three zones",
+        vertices.len()
+    );
+    vertices.truncate(3);
+    let mut rng = ChaCha8Rng::seed_from_u64(888);
+    let mut c = Checker::new(&zones);
+    let (mut splits, mut triples) = (0, 0);
+    let narrow = 0.5f64.to_radians();
+    let gaussian =
+        |(theta, phi): (f64, f64), (sd_theta, sd_phi, rho): (f64, f64, f64)| AngleGaussian {
+            dist: GazeDistribution {
+                theta,
+                phi,
+                sd_theta,
+                sd_phi,
+            },
+            rho,
+        };
+    let widths = [
+        (narrow, narrow, 0.0),
+        (narrow, 4f64.to_radians(), -0.6),
+        (3f64.to_radians(), 3f64.to_radians(), 0.5),
+    ];
+    for case in 0..4 {
+        let frame = frame_of(case, &mut rng);
+        let at = |id: u32| model_angles(unit(id), &frame);
+        let zone = |(t, p): (f64, f64)| zones.classify_model_angles(t, p, &frame, &units);
+        // The point of the segment from `a` to `b` (model angles) where the zone changes.
+        let boundary = |a: (f64, f64), b: (f64, f64)| {
+            let on = |s: f64| (a.0 + s * (b.0 - a.0), a.1 + s * (b.1 - a.1));
+            assert_ne!(zone(on(0.0)), zone(on(1.0)), "{a:?} and {b:?} in one zone");
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if zone(on(mid)) == zone(on(0.0)) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            (on(lo), zone(on(0.0)), zone(on(1.0)))
+        };
+        let mut points = Vec::new();
+        // Cells of two zones: road–left mirror, road–speedometer, radio–gear lever,
+        // road–right mirror, road–rear-view mirror, speedometer–radio.
+        let pairs: &[(u32, u32)] = if gear {
+            &[]
+        } else {
+            &[(1, 14), (7, 19), (20, 21), (4, 16), (3, 15), (19, 20)]
+        };
+        for &(a, b) in pairs {
+            points.push(boundary(at(a), at(b)));
+        }
+        // The cut-off circle: outward from the side windows (along θ) and the gear lever
+        // (along φ, toward the camera's floor).
+        let outward: &[(u32, f64, f64)] = if gear {
+            &[(21, 0.0, 40.0)]
+        } else {
+            &[(17, -40.0, 0.0), (18, 40.0, 0.0)]
+        };
+        for &(id, dt, dp) in outward {
+            let (t, p) = at(id);
+            let out = (t + dt.to_radians(), (p + dp.to_radians()).min(1.55));
+            let (mean, inside, outside) = boundary((t, p), out);
+            assert_eq!(Some(outside), zones.elsewhere(), "marker {id}");
+            points.push((mean, inside, outside));
+        }
+        for (mean, first, second) in points {
+            for w in widths {
+                let g = gaussian(mean, w);
+                let (m, _, _) = c.check(&g, &frame, &head, TOL);
+                if w.0 == narrow && w.1 == narrow {
+                    assert!(
+                        m[first] > 0.3 && m[second] > 0.3,
+                        "{g:?} {frame:?}: not split between zones {first} and {second}: {m:?}"
+                    );
+                    splits += 1;
+                }
+            }
+        }
+        for v in vertices.iter().filter(|_| !gear) {
+            for w in widths {
+                let g = gaussian(model_angles(*v, &frame), w);
+                let (m, _, _) = c.check(&g, &frame, &head, TOL);
+                if w.0 == narrow && w.1 == narrow {
+                    assert!(
+                        m.iter().filter(|&&p| p > 0.05).count() >= 3,
+                        "{g:?} {frame:?}: a vertex of three zones: {m:?}"
+                    );
+                    triples += 1;
+                }
+            }
+        }
+        let at_markers: &[u32] = if gear { &[21] } else { &[1, 7, 15] };
+        for &id in at_markers {
+            for w in [
+                widths[0],
+                widths[2],
+                (6f64.to_radians(), 6f64.to_radians(), 0.0),
+            ] {
+                c.check(&gaussian(at(id), w), &frame, &head, TOL);
+            }
+        }
+    }
+    c.report(if gear {
+        "the gear lever's θ"
+    } else {
+        "boundaries, markers, narrow"
+    });
+    if gear {
+        assert_eq!((splits, triples), (4, 0));
+    } else {
+        assert_eq!((splits, triples), (32, 4 * vertices.len()));
+    }
+    let asked = c.cases() - c.shortcuts;
+    assert!(
+        c.contours * 5 >= asked * 4,
+        "the contours gave {} of the {asked} cases not taken by the shortcut: {:?} fallbacks",
+        c.contours,
+        c.fallbacks
+    );
+}
+
+#[test]
+fn boundaries_markers_and_narrow_distributions() {
+    // All of `edge_cases` but the means whose θ is exactly the gear lever's (ignored below).
+    edge_cases(false);
+}
+
+#[test]
+#[ignore = "a mean whose θ is exactly a marker's with the reflected Gaussian on (the gear lever's, \
+            4.5 σφ from the pole or nearer) loses up to 2.4e-2 of the cell's mass to elsewhere: \
+            pinned in a_mean_exactly_pi_from_the_reflected_mean"]
+fn boundaries_markers_and_narrow_distributions_at_the_gear_lever() {
+    edge_cases(true);
+}
+
+#[test]
+#[ignore = "the reflected Gaussian's mean exactly π from the cell's centre in θ: the contours give \
+            the gear lever 0.97692, the converged columns 0.99835, sampling 0.9982"]
+fn a_mean_exactly_pi_from_the_reflected_mean() {
+    // The smallest failing case: the camera frame, the default zones, the mean exactly at the
+    // gear lever's model angles, σ = 6° (its distance to the pole is 4.48 σφ, so the reflected
+    // Gaussian, mean (μθ + π, π − μφ), is integrated too), ρ = 0. The reflected mean is
+    // exactly π from the gear cell's centre in θ; moving μθ by 1e-12° or more gives the
+    // converged columns' masses to 1e-5. (A likely cause, for the method's owner: the
+    // `set_centre` of module `zones::contour` wraps the plane's already wrapped mean, and
+    // `wrap_near` at a tie, (a − centre)/2π = ±0.5, rounds away from zero, so the mean the
+    // gear cell is integrated with is centre + π while its branch key (`branches`, wrapped
+    // from the original mean) says centre − π: edges shared with the radio's and the
+    // speedometer's cells, integrated once in their branch, then close the gear cell's
+    // contour around another copy of the reflected mean, and the far parts' Δα no longer sum
+    // to zero.)
+    let markers = study_markers();
+    let zones = ZoneSet::from_markers(&markers).unwrap();
+    let head = Point3::new(0.0, 0.05, 0.75);
+    let frame = TargetFrame::Camera;
+    let (theta, phi) = model_angles(
+        (markers.get(21).unwrap().position_m - head).normalize(),
+        &frame,
+    );
+    let gear = zones.zone_of_marker(21).unwrap();
+    let mut sampling = ChaCha8Rng::seed_from_u64(999);
+    let mut failures = Vec::new();
+    for offset in [0.0f64, 1e-6] {
+        let g = AngleGaussian::independent(GazeDistribution {
+            theta: theta + offset.to_radians(),
+            phi,
+            sd_theta: 6f64.to_radians(),
+            sd_phi: 6f64.to_radians(),
+        });
+        let n = zones.len();
+        let (mut fast, mut slow) = (vec![0.0; n], vec![0.0; n]);
+        let mut work = MassWorkspace::default();
+        zones.masses_of(&g, &frame, &head, &mut work, &mut fast);
+        assert_eq!(work.contour_counters().0, 1, "the contours gave it");
+        zones.masses_converged_of(&g, &frame, &head, &mut work, &mut slow);
+        let (mc, _) = sampled(&zones, &g, &frame, &head, 1_000_000, &mut sampling);
+        assert!((slow[gear] - mc[gear]).abs() < 1.5e-3, "{slow:?} vs {mc:?}");
+        if (fast[gear] - slow[gear]).abs() >= TOL {
+            failures.push(format!(
+                "θ offset {offset}°, {g:?}: gear lever: contours {}, converged {}, sampling {}\n  \
+                 contours  {fast:?}\n  converged {slow:?}",
+                fast[gear], slow[gear], mc[gear]
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
