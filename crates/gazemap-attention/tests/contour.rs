@@ -617,7 +617,10 @@ fn other_cut_offs() {
 /// pieces (the contours' fallback) miss 3.4e-3 in an Eq. 1 frame once the cut-off is 30° or
 /// more (also without "elsewhere", cut-off 180°), and in rotated frames a case that misses
 /// 1.3e-3 at 45° and one that misses 1.2e-3 without "elsewhere"; the converged columns agree
-/// with sampling.
+/// with sampling. In the first case the columns give the left mirror about half its mass
+/// (0.0039 against 0.0073), and still 0.0034 against 0.0042 with σθ = 3° at θ = −36.8°: a
+/// column's cells, not the θ quadrature, it seems; at the default 20° the same Gaussian is
+/// within 1.7e-4.
 #[test]
 #[ignore = "the columns' pieces miss 3.4e-3 (30°, 45°, 180° without elsewhere: Eq. 1 frame), 1.3e-3 \
             (45°: rotated frame) and 1.2e-3 (180° without elsewhere: rotated frame) against the \
@@ -995,7 +998,9 @@ fn a_mean_exactly_pi_from_the_reflected_mean() {
     // from the original mean) says centre − π: edges shared with the radio's and the
     // speedometer's cells, integrated once in their branch, then close the gear cell's
     // contour around another copy of the reflected mean, and the far parts' Δα no longer sum
-    // to zero.)
+    // to zero. Setting each plane's mean to its `branches` value after `set_centre` made this
+    // test and `boundaries_markers_and_narrow_distributions_at_the_gear_lever` pass, the others
+    // unchanged: tried, not committed.)
     let markers = study_markers();
     let zones = ZoneSet::from_markers(&markers).unwrap();
     let head = Point3::new(0.0, 0.05, 0.75);
