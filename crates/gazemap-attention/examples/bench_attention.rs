@@ -86,6 +86,24 @@ fn main() {
         rayon::current_num_threads()
     );
 
+    if std::env::var_os("REPEAT").is_some() {
+        let sample: Vec<&PredictedFrame> = predicted.iter().step_by(5).collect();
+        let mut w = MassWorkspace::default();
+        let mut total = 0.0;
+        for f in &sample {
+            zones.masses_of_frame(f, &mut w);
+            let t = Instant::now();
+            for _ in 0..20 {
+                std::hint::black_box(zones.masses_of_frame(f, &mut w));
+            }
+            total += t.elapsed().as_secs_f64();
+        }
+        println!(
+            "repeat (cells cached): {:.2} µs per frame",
+            total * 1e6 / (20 * sample.len()) as f64
+        );
+        return;
+    }
     // Offline: zone masses (parallel), then every recording analysed (parallel).
     let params = AttentionParams {
         samples: 0,

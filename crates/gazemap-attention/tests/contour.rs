@@ -8,11 +8,11 @@
 //! masses are finite, non-negative and sum to 1, and the contour counters say which method gave
 //! them (the contours, one of their fallbacks, or the single-zone shortcut before either).
 //!
-//! Known failures, each reduced to its smallest case and ignored until the method is fixed: a
-//! mean whose θ is exactly a marker's with the reflected Gaussian on loses up to 2.4e-2 to
-//! "elsewhere" (`a_mean_exactly_pi_from_the_reflected_mean`), and the columns (the contours'
-//! fallback) miss up to 3.4e-3 at cut-offs of 30° and more
-//! (`the_columns_miss_mass_at_wide_cut_offs`).
+//! A known failure, reduced to its smallest case and ignored until the method is fixed: the
+//! columns (the contours' fallback) miss up to 3.4e-3 at cut-offs of 30° and more
+//! (`the_columns_miss_mass_at_wide_cut_offs`). A mean whose θ is exactly a marker's with the
+//! reflected Gaussian on lost up to 2.4e-2 to "elsewhere" before its fix
+//! (`a_mean_exactly_pi_from_the_reflected_mean`).
 
 use gazemap_attention::{AngleGaussian, MassWorkspace, ZoneSet};
 use gazemap_formats::{Marker, MarkerGroup, MarkerSet, ZoneRole, ZoneSpec, ZonesFile};
@@ -971,36 +971,24 @@ fn edge_cases(gear: bool) {
 
 #[test]
 fn boundaries_markers_and_narrow_distributions() {
-    // All of `edge_cases` but the means whose θ is exactly the gear lever's (ignored below).
+    // All of `edge_cases` but the means whose θ is exactly the gear lever's (the next test).
     edge_cases(false);
 }
 
 #[test]
-#[ignore = "a mean whose θ is exactly a marker's with the reflected Gaussian on (the gear lever's, \
-            4.5 σφ from the pole or nearer) loses up to 2.4e-2 of the cell's mass to elsewhere: \
-            pinned in a_mean_exactly_pi_from_the_reflected_mean"]
 fn boundaries_markers_and_narrow_distributions_at_the_gear_lever() {
     edge_cases(true);
 }
 
 #[test]
-#[ignore = "the reflected Gaussian's mean exactly π from the cell's centre in θ: the contours give \
-            the gear lever 0.97692, the converged columns 0.99835, sampling 0.9982"]
 fn a_mean_exactly_pi_from_the_reflected_mean() {
-    // The smallest failing case: the camera frame, the default zones, the mean exactly at the
-    // gear lever's model angles, σ = 6° (its distance to the pole is 4.48 σφ, so the reflected
-    // Gaussian, mean (μθ + π, π − μφ), is integrated too), ρ = 0. The reflected mean is
-    // exactly π from the gear cell's centre in θ; moving μθ by 1e-12° or more gives the
-    // converged columns' masses to 1e-5. (A likely cause, for the method's owner: the
-    // `set_centre` of module `zones::contour` wraps the plane's already wrapped mean, and
-    // `wrap_near` at a tie, (a − centre)/2π = ±0.5, rounds away from zero, so the mean the
-    // gear cell is integrated with is centre + π while its branch key (`branches`, wrapped
-    // from the original mean) says centre − π: edges shared with the radio's and the
-    // speedometer's cells, integrated once in their branch, then close the gear cell's
-    // contour around another copy of the reflected mean, and the far parts' Δα no longer sum
-    // to zero. Setting each plane's mean to its `branches` value after `set_centre` made this
-    // test and `boundaries_markers_and_narrow_distributions_at_the_gear_lever` pass, the others
-    // unchanged: tried, not committed.)
+    // The case that found a defect, fixed since: the camera frame, the default zones, the mean
+    // exactly at the gear lever's model angles, σ = 6° (its distance to the pole is 4.48 σφ,
+    // so the reflected Gaussian, mean (μθ + π, π − μφ), is integrated too), ρ = 0. The
+    // reflected mean is exactly π from the gear cell's centre in θ; re-wrapping it per cell
+    // picked the other copy than the branch key the cells' sharing of edges was decided with,
+    // and the gear cell lost 2.4e-2 to "elsewhere" (the converged columns give 0.99835,
+    // sampling 0.9982). Each cell now takes the means of its branch key.
     let markers = study_markers();
     let zones = ZoneSet::from_markers(&markers).unwrap();
     let head = Point3::new(0.0, 0.05, 0.75);

@@ -222,7 +222,7 @@ impl ZoneSet {
                 g,
                 frame,
                 &work.units,
-                lipschitz * sd_max,
+                (lipschitz, sd_max),
                 &mut work.contour,
                 out,
             )

@@ -42,16 +42,17 @@ use std::f64::consts::{PI, TAU};
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Rotation3, Vector3};
 
-use super::column::atan2_fast;
+use super::column::{atan2_fast, sin_cos_near};
+use super::kinks::CellGeometry;
 use super::{AngleGaussian, ZoneSet, to_camera};
 
 /// Whitened radius beyond which a part of a boundary takes the closed form `Δα` (the
 /// integrand's `e^{−r²/2}` there is below 5.3e-7).
-const FAR: f64 = 5.4;
-/// Whitened distance beyond which a cell is not built (its mass is below 1e-10).
-const SKIP: f64 = 7.0;
+const FAR: f64 = 3.0;
+/// Whitened distance beyond which a cell is not built (its mass is below e^{−5.5²/2} = 2.7e-7).
+const SKIP: f64 = 5.5;
 /// Largest whitened length of a part integrated by one five-point Gauss–Legendre rule.
-const LEAF: f64 = 2.0;
+const LEAF: f64 = 3.0;
 /// Most bisections of a curve (a part still longer is a seam or pole crossing: fallback).
 const MAX_DEPTH: u32 = 16;
 /// No Voronoi neighbour (an edge of the chart's initial square).
@@ -75,13 +76,38 @@ enum Fallback {
     Topology,
 }
 
+/// A piece of a cell's boundary: what it is, and where it starts in the cell's gnomonic chart
+/// (it ends where the next piece of the cycle starts).
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    edge: Edge,
+    x: [f64; 2],
+}
+
+/// A marker's cell: its pieces (a range of [`Cells::pieces`]) and its gnomonic chart.
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    first: usize,
+    len: usize,
+    u: Vector3<f64>,
+    e1: Vector3<f64>,
+    e2: Vector3<f64>,
+}
+
+/// The cells' boundaries of one frame.
+#[derive(Debug, Clone, Default)]
+struct Cells {
+    cells: Vec<Cell>,
+    pieces: Vec<Piece>,
+}
+
 /// Reusable buffers and counters of the contour masses.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct ContourScratch {
     poly: Vec<([f64; 2], usize)>,
     next: Vec<([f64; 2], usize)>,
-    cycle: Vec<([f64; 2], [f64; 2], Edge)>,
-    vertices: Vec<Option<At>>,
+    cells: Cells,
+    vertices: Vec<Option<(Vector3<f64>, At)>>,
     near: Vec<bool>,
     branches: Vec<(f64, [f64; PLANES])>,
     /// Frames whose masses the contours gave.
@@ -90,6 +116,8 @@ pub(crate) struct ContourScratch {
     pub(crate) fallbacks: [usize; 4],
     /// Points of the boundaries evaluated.
     pub(crate) evaluations: usize,
+    /// The Delaunay triangulation of the marker directions (kept across frames).
+    geometry: CellGeometry,
 }
 
 /// What a piece of a cell's boundary is: an edge shared with a marker (or the chart's
@@ -150,15 +178,16 @@ impl ModelMap {
 }
 
 /// A whitened point (one per Gaussian) with what its slope along a curve needs: θ in the
-/// cell's branch, the model direction and its squared and plain distance from the model's y
-/// axis.
+/// cell's branch, the model direction and the slopes' denominators.
 #[derive(Debug, Clone, Copy)]
 struct At {
     z: [[f64; 2]; PLANES],
     theta: f64,
     d: Vector3<f64>,
+    /// `|d_xz|²`, `1/|d_xz|²` and `1/(|d_xz| |d|²)` (the slopes' denominators).
     xz2: f64,
-    xz: f64,
+    inv_xz2: f64,
+    inv_phi: f64,
 }
 
 /// A point of a curve: where it is (in each Gaussian's whitened plane), and the integrand
@@ -171,15 +200,20 @@ struct Node {
 
 /// `a + 2πk` nearest to `centre`.
 fn wrap_near(a: f64, centre: f64) -> f64 {
-    a - TAU * ((a - centre) / TAU).round()
+    // round(k) by a truncating cast (no libm call).
+    let k = (a - centre) / TAU;
+    a - TAU * ((k + 0.5f64.copysign(k)) as i64 as f64)
 }
 
 impl Whitening {
     /// Integrates the next cell in the branch of θ around `centre`.
-    fn set_centre(&mut self, centre: f64) {
+    /// `means`: each Gaussian's μθ in that branch, as the cells' sharing of edges was decided
+    /// with (computed once: re-wrapping a mean exactly π from the centre could pick the other
+    /// copy).
+    fn set_centre(&mut self, (centre, means): (f64, [f64; PLANES])) {
         self.centre = centre;
-        for p in &mut self.planes[..self.n] {
-            p.mu.0 = wrap_near(p.mu.0, centre);
+        for (p, mean) in self.planes[..self.n].iter_mut().zip(means) {
+            p.mu.0 = mean;
         }
     }
 
@@ -199,20 +233,25 @@ impl Whitening {
             let z1 = (theta - p.mu.0) * p.inv_sd.0;
             *z = [z1, p.k * ((phi - p.mu.1) * p.inv_sd.1 - p.rho * z1)];
         }
+        // One division for both slopes' denominators.
+        let r2 = xz2 + d.y * d.y;
+        let inv = 1.0 / (xz2 * xz * r2);
         At {
             z,
             theta,
             d,
             xz2,
-            xz,
+            inv_xz2: inv * xz * r2,
+            inv_phi: inv * xz2,
         }
     }
 
     /// The integrand at `at` along the model-direction derivative `dd`.
     fn node(&self, at: &At, dd: Vector3<f64>) -> Node {
         let d = &at.d;
-        let t1 = (d.z * dd.x - d.x * dd.z) / at.xz2;
-        let p1 = (at.xz * dd.y - d.y * (d.x * dd.x + d.z * dd.z) / at.xz) / (at.xz2 + d.y * d.y);
+        // dθ = (d_z d'_x − d_x d'_z)/|d_xz|², dφ = (|d_xz|² d'_y − d_y (d_xz·d'_xz))/(|d_xz| |d|²).
+        let t1 = (d.z * dd.x - d.x * dd.z) * at.inv_xz2;
+        let p1 = (at.xz2 * dd.y - d.y * (d.x * dd.x + d.z * dd.z)) * at.inv_phi;
         let mut total = 0.0;
         for (z, p) in at.z.iter().zip(&self.planes[..self.n]) {
             let dz1 = t1 * p.inv_sd.0;
@@ -228,6 +267,24 @@ impl Whitening {
     fn at(&self, k: &Curve, (cs, sn): (f64, f64)) -> Node {
         let at = self.point(k.c + k.a * cs + k.b * sn);
         self.node(&at, k.b * cs - k.a * sn)
+    }
+
+    /// A far part's `∫ (1 − e^{−|z|²/2}) dα`: the angle Δα it subtends, less `e^{−r²/2} Δα`
+    /// by the trapezoid rule on its ends, or Simpson's with its middle `nm`.
+    fn far_part(&self, n0: &Node, n1: &Node, nm: Option<&Node>) -> f64 {
+        let tail = |z: [f64; 2]| (-0.5 * dot(z, z)).exp();
+        (0..self.n)
+            .map(|p| {
+                let (z0, z1) = (n0.z[p], n1.z[p]);
+                let angle = atan2_fast(cross(z0, z1), dot(z0, z1));
+                let ends = tail(z0) + tail(z1);
+                let mean = match nm {
+                    Some(m) => (ends + 4.0 * tail(m.z[p])) / 6.0,
+                    None => 0.5 * ends,
+                };
+                angle * (1.0 - mean)
+            })
+            .sum()
     }
 
     /// `∫ (1 − e^{−|z|²/2}) dα` along `k` from `s0` to `s1` (nodes `n0`, `n1` there),
@@ -246,14 +303,10 @@ impl Whitening {
             let (z0, z1) = (n0.z[p], n1.z[p]);
             norm(z0).min(norm(z1)) - 0.75 * dist(z0, z1) > FAR
         }) {
-            return Some(
-                (0..self.n)
-                    .map(|p| cross(n0.z[p], n1.z[p]).atan2(dot(n0.z[p], n1.z[p])))
-                    .sum(),
-            );
+            return Some(self.far_part(&n0, &n1, None));
         }
         let sm = 0.5 * (s0 + s1);
-        let (sn, cs) = sm.sin_cos();
+        let (sn, cs) = sin_cos_small(sm);
         let nm = self.at(k, (cs, sn));
         *evaluations += 1;
         // The part's whitened length and nearest approach, the worst over the Gaussians.
@@ -266,11 +319,7 @@ impl Whitening {
         }
         if far {
             // Δα: the part subtends less than π (it stays farther than its length).
-            return Some(
-                (0..self.n)
-                    .map(|p| cross(n0.z[p], n1.z[p]).atan2(dot(n0.z[p], n1.z[p])))
-                    .sum(),
-            );
+            return Some(self.far_part(&n0, &n1, Some(&nm)));
         }
         if length > LEAF {
             if depth >= MAX_DEPTH {
@@ -282,7 +331,7 @@ impl Whitening {
         }
         // Five-point Lobatto: the ends, the middle and ±√(3/7) of the half-width.
         let h = 0.5 * (s1 - s0);
-        let (sx, cx) = (LOBATTO_X * h).sin_cos();
+        let (sx, cx) = sin_cos_small(LOBATTO_X * h);
         let left = self.at(k, (cs * cx + sn * sx, sn * cx - cs * sx));
         let right = self.at(k, (cs * cx - sn * sx, sn * cx + cs * sx));
         *evaluations += 2;
@@ -291,6 +340,19 @@ impl Whitening {
                 + LOBATTO_W[1] * (left.flux + right.flux)
                 + LOBATTO_W[2] * nm.flux);
         v.is_finite().then_some(v)
+    }
+}
+
+/// `(sin x, cos x)` for the curves' parameters (within 2 rad): the Taylor polynomials of
+/// [`sin_cos_near`] within 1 rad, their double angle within 2, std's beyond.
+fn sin_cos_small(x: f64) -> (f64, f64) {
+    if x.abs() <= 1.0 {
+        sin_cos_near(x)
+    } else if x.abs() <= 2.0 {
+        let (s, c) = sin_cos_near(0.5 * x);
+        (2.0 * s * c, (c - s) * (c + s))
+    } else {
+        x.sin_cos()
     }
 }
 
@@ -354,18 +416,18 @@ fn clip(
 
 /// The zone masses of `g` by the cells' contours into `out` (sums to 1), or `false` where the
 /// method does not apply (module docs) and the caller takes the columns. `units`: the unit
-/// directions from the head to the markers (camera frame); `reach`: the largest principal σ
-/// times the Lipschitz constant of the map from model to camera directions.
+/// directions from the head to the markers (camera frame); `spread`: the Lipschitz constant
+/// of the map from model to camera directions and the largest principal σ.
 pub(super) fn masses(
     zones: &ZoneSet,
     g: &AngleGaussian,
     frame: &TargetFrame,
     units: &[Vector3<f64>],
-    reach: f64,
+    spread: (f64, f64),
     s: &mut ContourScratch,
     out: &mut [f64],
 ) -> bool {
-    match masses_or_none(zones, g, frame, units, reach, s, out) {
+    match masses_or_none(zones, g, frame, units, spread, s, out) {
         Ok(()) => {
             s.frames += 1;
             true
@@ -383,7 +445,7 @@ fn masses_or_none(
     g: &AngleGaussian,
     frame: &TargetFrame,
     units: &[Vector3<f64>],
-    reach: f64,
+    spread: (f64, f64),
     s: &mut ContourScratch,
     out: &mut [f64],
 ) -> Result<(), Fallback> {
@@ -427,12 +489,30 @@ fn masses_or_none(
     let (st, ct) = d.theta.sin_cos();
     let (sp, cp) = d.phi.sin_cos();
     let mean = to_camera(frame, -cp * st, sp, -cp * ct);
-    let (cos_2c, tan_c, (sin_c, cos_c)) = ((2.0 * c).cos(), c.tan(), c.sin_cos());
-    s.near.clear();
-    // Within SKIP·reach of the cut-off circle: the marker's angle to the mean at most
-    // c + SKIP·reach.
+    let ((sin_c, cos_c), tan_c) = (c.sin_cos(), c.tan());
+    // The cells that can carry mass: within SKIP·reach of the cut-off circle in the camera
+    // frame (the marker's angle to the mean at most c + SKIP·reach), and in model space (the
+    // cap maps into the cap of radius κc about the marker's model direction, κ the map's
+    // Lipschitz constant, and the plane's distance is at least the model sphere's).
+    let (lipschitz, sd_max) = spread;
+    let reach = lipschitz * sd_max;
     let near_cos = (c + SKIP * reach).min(PI).cos();
-    s.near.extend(units.iter().map(|u| mean.dot(u) >= near_cos));
+    let model_mean = to_model(mean).normalize();
+    let model_cos = (c * lipschitz + SKIP * sd_max).min(PI).cos();
+    s.near.clear();
+    s.near.extend(units.iter().map(|u| {
+        mean.dot(u) >= near_cos && model_mean.dot(&to_model(*u).normalize()) >= model_cos
+    }));
+    s.geometry.update(units);
+    build_cells(
+        units,
+        c,
+        &s.near,
+        &s.geometry,
+        &mut s.cells,
+        &mut s.poly,
+        &mut s.next,
+    )?;
     // Each cell is integrated in the branch of θ around its marker's (nearest μθ): its
     // boundary then never crosses the branch's seam unless it winds around a pole.
     // Two cells share an edge's integral only if their branches agree: the same branch of
@@ -440,7 +520,7 @@ fn masses_or_none(
     s.branches.clear();
     s.branches.extend(units.iter().map(|u| {
         let m = to_model(*u);
-        let centre = wrap_near((-m.x).atan2(-m.z), d.theta);
+        let centre = wrap_near(atan2_fast(-m.x, -m.z), d.theta);
         let mut means = [0.0; PLANES];
         for (mean, p) in means.iter_mut().zip(&w.planes[..w.n]) {
             *mean = wrap_near(p.mu.0, centre);
@@ -451,106 +531,24 @@ fn masses_or_none(
     out.iter_mut().for_each(|v| *v = 0.0);
     let zone_of = &zones.marker_zone;
     let mut evaluations = 0;
-    for (i, u) in units.iter().enumerate() {
+    for (i, cell) in s.cells.cells.iter().enumerate() {
         if !s.near[i] {
             continue;
         }
-        w.set_centre(s.branches[i].0);
-        // The gnomonic chart at u.
-        let helper = if u.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = u.cross(&helper).normalize();
-        let e2 = u.cross(&e1);
-        let big = 1.5 * tan_c;
-        s.poly.clear();
-        s.poly.extend([
-            ([-big, -big], NONE),
-            ([big, -big], NONE),
-            ([big, big], NONE),
-            ([-big, big], NONE),
-        ]);
-        for (j, v) in units.iter().enumerate() {
-            let cij = u.dot(v);
-            if j == i || cij <= cos_2c {
-                continue;
-            }
-            if 1.0 - cij < 1e-12 {
-                return Err(Fallback::Unsupported);
-            }
-            // (u + x1 e1 + x2 e2)·(u − v) ≥ 0.
-            clip(
-                &mut s.poly,
-                &mut s.next,
-                [e1.dot(v), e2.dot(v)],
-                1.0 - cij,
-                j,
-            );
-        }
-        // The cell's boundary as a cycle of pieces: the polygon's edges inside the disk
-        // |x| ≤ tan c, and the cut-off arcs from where it leaves the disk to where it enters
-        // again (counter-clockwise); the whole circle when the polygon holds the disk.
-        s.cycle.clear();
-        let m = s.poly.len();
-        let (mut exit, mut first_entry): (Option<[f64; 2]>, Option<usize>) = (None, None);
-        for e in 0..m {
-            let (a, j) = s.poly[e];
-            let (b, _) = s.poly[(e + 1) % m];
-            let dv = [b[0] - a[0], b[1] - a[1]];
-            let (qa, qb, qc) = (dot(dv, dv), dot(a, dv), dot(a, a) - tan_c * tan_c);
-            let disc = qb * qb - qa * qc;
-            if qa <= 0.0 || disc <= 0.0 {
-                continue;
-            }
-            let root = disc.sqrt();
-            let (l0, l1) = (((-qb - root) / qa).max(0.0), ((-qb + root) / qa).min(1.0));
-            if l0 >= l1 {
-                continue;
-            }
-            let at = |t: f64| [a[0] + t * dv[0], a[1] + t * dv[1]];
-            let (x0, x1) = (at(l0), at(l1));
-            if l0 > 0.0 {
-                match exit.take() {
-                    Some(from) => s.cycle.push((from, x0, Edge::Cap)),
-                    None if first_entry.is_none() => first_entry = Some(s.cycle.len()),
-                    None => return Err(Fallback::Topology),
-                }
-            } else if exit.is_some() {
-                return Err(Fallback::Topology);
-            }
-            s.cycle.push((x0, x1, Edge::Shared(j)));
-            if l1 < 1.0 {
-                exit = Some(x1);
-            }
-        }
-        match (exit, first_entry) {
-            (Some(from), Some(k)) => {
-                let to = s.cycle[k].0;
-                s.cycle.push((from, to, Edge::Cap));
-            }
-            (None, None) => {}
-            _ => return Err(Fallback::Topology),
-        }
-        if s.cycle.is_empty() {
-            if s.poly.iter().any(|(x, _)| dot(*x, *x) <= tan_c * tan_c) {
-                continue;
-            }
-            s.cycle.push(([tan_c, 0.0], [tan_c, 0.0], Edge::Circle));
-        }
-        // Each vertex's whitened point once (a piece's end is the next one's start).
-        let n = s.cycle.len();
+        w.set_centre(s.branches[i]);
+        let pieces = &s.cells.pieces[cell.first..cell.first + cell.len];
+        // Each vertex's camera direction and whitened point once (a piece's end is the next
+        // one's start).
+        let n = pieces.len();
         s.vertices.clear();
         s.vertices.resize(n, None);
-        let on_sphere = |x: [f64; 2]| (u + e1 * x[0] + e2 * x[1]).normalize();
+        let on_sphere = |x: [f64; 2]| (cell.u + cell.e1 * x[0] + cell.e2 * x[1]).normalize();
         let cap = Curve {
-            c: to_model(u * cos_c),
-            a: to_model(e1 * sin_c),
-            b: to_model(e2 * sin_c),
+            c: to_model(cell.u * cos_c),
+            a: to_model(cell.e1 * sin_c),
+            b: to_model(cell.e2 * sin_c),
         };
-        for p in 0..n {
-            let (x0, x1, edge) = s.cycle[p];
+        for (p, piece) in pieces.iter().enumerate() {
             let owner = zone_of[i];
             // An edge shared with a built cell of the same branches is integrated once: by
             // the lower marker, for both zones (never within one zone). Otherwise (marker j's
@@ -560,7 +558,7 @@ fn masses_or_none(
             let shared = |j: usize| {
                 s.near[j] && branches[j].1 == bi.1 && (branches[j].0 - bi.0).abs() < 0.5 * PI
             };
-            let other = match edge {
+            let other = match piece.edge {
                 Edge::Shared(j) if j == NONE || (shared(j) && (zone_of[j] == owner || j < i)) => {
                     continue;
                 }
@@ -570,23 +568,23 @@ fn masses_or_none(
             let q = (p + 1) % n;
             for v in [p, q] {
                 if s.vertices[v].is_none() {
-                    s.vertices[v] = Some(w.point(to_model(on_sphere(s.cycle[v].0))));
+                    let at = on_sphere(pieces[v].x);
+                    s.vertices[v] = Some((at, w.point(to_model(at))));
                     evaluations += 1;
                 }
             }
-            let (v0, v1) = (s.vertices[p].unwrap(), s.vertices[q].unwrap());
+            let ((p0, v0), (p1, v1)) = (s.vertices[p].unwrap(), s.vertices[q].unwrap());
             // An edge counted for marker j's zone too must be in j's branch of θ as well.
-            if let (Edge::Shared(j), Some(_)) = (edge, other)
+            if let (Edge::Shared(j), Some(_)) = (piece.edge, other)
                 && [v0.theta, v1.theta]
                     .iter()
                     .any(|t| (t - s.branches[j].0).abs() >= PI)
             {
                 return Err(Fallback::Topology);
             }
-            let value = match edge {
+            let value = match piece.edge {
                 Edge::Shared(_) => {
-                    // The great-circle arc from x0 to x1: cos s·p0 + sin s·q, s ∈ [0, Ω].
-                    let (p0, p1) = (on_sphere(x0), on_sphere(x1));
+                    // The great-circle arc cos s·p0 + sin s·dir, s ∈ [0, Ω].
                     let along = p1 - p0 * p0.dot(&p1);
                     let (sin_o, cos_o) = (along.norm(), p0.dot(&p1));
                     let Some(dir) = along.try_normalize(1e-15) else {
@@ -598,39 +596,43 @@ fn masses_or_none(
                         b: to_model(dir),
                     };
                     let ends = (w.node(&v0, k.b), w.node(&v1, k.b * cos_o - k.a * sin_o));
-                    let omega = sin_o.atan2(cos_o);
+                    let omega = atan2_fast(sin_o, cos_o);
                     w.integral(&k, (0.0, omega), ends, 0, &mut evaluations)
                 }
                 Edge::Cap | Edge::Circle => {
                     // The cut-off circle cos c·u + sin c (cos s·e1 + sin s·e2), in parts of at
-                    // most a quarter turn.
-                    let from = x0[1].atan2(x0[0]);
-                    let to = match edge {
-                        Edge::Circle => from + TAU,
-                        _ => from + (x1[1].atan2(x1[0]) - from).rem_euclid(TAU),
+                    // most a radian, each parameterized from its start.
+                    let (x0, x1) = (piece.x, pieces[q].x);
+                    let span = match piece.edge {
+                        Edge::Circle => TAU,
+                        _ => atan2_fast(cross(x0, x1), dot(x0, x1)).rem_euclid(TAU),
                     };
-                    let parts = ((to - from) / (0.5 * PI)).ceil().max(1.0) as usize;
-                    let step = (to - from) / parts as f64;
-                    let tangent = |sc: (f64, f64)| cap.b * sc.0 - cap.a * sc.1;
-                    let (c0, c1) = (
-                        (x0[0] / tan_c, x0[1] / tan_c),
-                        (x1[0] / tan_c, x1[1] / tan_c),
-                    );
-                    let mut start = w.node(&v0, tangent(c0));
+                    let parts = span.ceil().max(1.0) as usize;
+                    let step = span / parts as f64;
+                    let (sin_step, cos_step) = sin_cos_small(step);
+                    let mut dir = (x0[0] / tan_c, x0[1] / tan_c);
+                    let mut start = w.node(&v0, cap.b * dir.0 - cap.a * dir.1);
                     let mut total = Some(0.0);
                     for part in 0..parts {
-                        let a = from + part as f64 * step;
+                        let k = Curve {
+                            c: cap.c,
+                            a: cap.a * dir.0 + cap.b * dir.1,
+                            b: cap.b * dir.0 - cap.a * dir.1,
+                        };
                         let end = if part + 1 == parts {
-                            w.node(&v1, tangent(c1))
+                            w.node(&v1, k.b * cos_step - k.a * sin_step)
                         } else {
-                            let (sn, cs) = (a + step).sin_cos();
                             evaluations += 1;
-                            w.at(&cap, (cs, sn))
+                            w.at(&k, (cos_step, sin_step))
                         };
                         total = total
-                            .zip(w.integral(&cap, (a, a + step), (start, end), 0, &mut evaluations))
+                            .zip(w.integral(&k, (0.0, step), (start, end), 0, &mut evaluations))
                             .map(|(t, v)| t + v);
                         start = end;
+                        dir = (
+                            dir.0 * cos_step - dir.1 * sin_step,
+                            dir.1 * cos_step + dir.0 * sin_step,
+                        );
                     }
                     total
                 }
@@ -662,4 +664,139 @@ fn masses_or_none(
     let sum: f64 = out.iter().sum();
     out.iter_mut().for_each(|v| *v /= sum);
     Ok(())
+}
+
+/// The boundaries of the `near` markers' cells for unit directions `units` and cut-off `c`
+/// into `cells` (the others empty): in the gnomonic chart at each marker (basis `e1, e2`,
+/// `e1 × e2 = u`) the square of half-width 1.5 tan c clipped by the half-planes of its
+/// Delaunay neighbours within 2c (its Voronoi cell is their intersection), then
+/// cut by the disk of radius tan c into a cycle of pieces (counter-clockwise): the polygon's
+/// edges inside the disk and the cut-off arcs from where it leaves the disk to where it
+/// enters again, or the whole circle when the polygon holds the disk.
+fn build_cells(
+    units: &[Vector3<f64>],
+    c: f64,
+    near: &[bool],
+    geometry: &CellGeometry,
+    cells: &mut Cells,
+    poly: &mut Vec<([f64; 2], usize)>,
+    next: &mut Vec<([f64; 2], usize)>,
+) -> Result<(), Fallback> {
+    let (cos_2c, tan_c) = ((2.0 * c).cos(), c.tan());
+    cells.cells.clear();
+    cells.pieces.clear();
+    for (i, u) in units.iter().enumerate() {
+        if !near[i] {
+            cells.cells.push(Cell {
+                first: 0,
+                len: 0,
+                u: *u,
+                e1: *u,
+                e2: *u,
+            });
+            continue;
+        }
+        let helper = if u.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = u.cross(&helper).normalize();
+        let e2 = u.cross(&e1);
+        let big = 1.5 * tan_c;
+        poly.clear();
+        poly.extend([
+            ([-big, -big], NONE),
+            ([big, -big], NONE),
+            ([big, big], NONE),
+            ([-big, big], NONE),
+        ]);
+        for &j in geometry.neighbours(i) {
+            let v = &units[j];
+            let cij = u.dot(v);
+            if cij <= cos_2c {
+                continue;
+            }
+            if 1.0 - cij < 1e-12 {
+                return Err(Fallback::Unsupported);
+            }
+            // (u + x1 e1 + x2 e2)·(u − v) ≥ 0.
+            clip(poly, next, [e1.dot(v), e2.dot(v)], 1.0 - cij, j);
+        }
+        let first = cells.pieces.len();
+        let cap = |from: [f64; 2]| Piece {
+            edge: Edge::Cap,
+            x: from,
+        };
+        let m = poly.len();
+        let (mut exit, mut first_entry): (Option<[f64; 2]>, bool) = (None, false);
+        for e in 0..m {
+            let (a, j) = poly[e];
+            let (b, _) = poly[(e + 1) % m];
+            let dv = [b[0] - a[0], b[1] - a[1]];
+            let (qa, qb, qc) = (dot(dv, dv), dot(a, dv), dot(a, a) - tan_c * tan_c);
+            let disc = qb * qb - qa * qc;
+            if qa <= 0.0 || disc <= 0.0 {
+                continue;
+            }
+            let root = disc.sqrt();
+            let (l0, l1) = (((-qb - root) / qa).max(0.0), ((-qb + root) / qa).min(1.0));
+            if l0 >= l1 {
+                continue;
+            }
+            let at = |t: f64| [a[0] + t * dv[0], a[1] + t * dv[1]];
+            if l0 > 0.0 {
+                match exit.take() {
+                    Some(from) => cells.pieces.push(cap(from)),
+                    None if !first_entry => first_entry = true,
+                    None => return Err(Fallback::Topology),
+                }
+            } else if exit.is_some() {
+                return Err(Fallback::Topology);
+            }
+            cells.pieces.push(Piece {
+                edge: Edge::Shared(j),
+                x: at(l0),
+            });
+            if l1 < 1.0 {
+                exit = Some(at(l1));
+            }
+        }
+        // The arc from the last exit ends where the first edge inside the disk starts.
+        match (exit, first_entry) {
+            (Some(from), true) => cells.pieces.push(cap(from)),
+            (None, false) => {}
+            _ => return Err(Fallback::Topology),
+        }
+        if cells.pieces.len() == first && poly.iter().all(|(x, _)| dot(*x, *x) > tan_c * tan_c) {
+            cells.pieces.push(Piece {
+                edge: Edge::Circle,
+                x: [tan_c, 0.0],
+            });
+        }
+        cells.cells.push(Cell {
+            first,
+            len: cells.pieces.len() - first,
+            u: *u,
+            e1,
+            e2,
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_small_sin_cos_matches_std() {
+        let mut worst = 0.0f64;
+        for i in 0..=20_000 {
+            let t = -2.0 + 4.0 * i as f64 / 20_000.0;
+            let (s, c) = sin_cos_small(t);
+            worst = worst.max((s - t.sin()).abs()).max((c - t.cos()).abs());
+        }
+        assert!(worst < 1e-15, "sin/cos: {worst}");
+    }
 }

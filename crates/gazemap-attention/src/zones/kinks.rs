@@ -51,6 +51,12 @@ impl CellGeometry {
         self.triangles.len()
     }
 
+    /// The Delaunay neighbours of marker `i` ([`CellGeometry::update`] must have been called):
+    /// its Voronoi cell is the intersection of their half-spaces.
+    pub(crate) fn neighbours(&self, i: usize) -> &[usize] {
+        &self.neighbours[self.offsets[i]..self.offsets[i + 1]]
+    }
+
     /// Whether the cached triangles are still the Delaunay triangulation of `units`.
     fn valid(&self, units: &[Vector3<f64>]) -> bool {
         let n = units.len();
