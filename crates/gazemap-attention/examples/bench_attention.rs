@@ -5,10 +5,12 @@
 //! `gazemap attend --mode stream` ([`StreamAttention`]) and as `gazemap predict --markers`
 //! ([`RunningAttention`], with the record's "attention" object serialized). Wall and CPU time
 //! (the process's user + system time from /proc/self/stat, Linux; other sessions may share
-//! the cores) are printed; the zone masses also on consecutive frames (least of 3 runs), with
-//! their columns and breaks per frame, against the converged columns (the largest error, on
-//! every 329th frame) and by the reference grid, on fewer frames. `MASSES_ONLY=1` stops after
-//! the zone masses.
+//! the cores) are printed; the zone masses also by the contours' counters (frames, fallbacks
+//! to the columns by reason, boundary points), against the columns alone (alternating, least of
+//! 3 runs), on consecutive frames (least of 3 runs), against the converged columns (the largest
+//! error, on every 329th frame) and by the reference grid, on fewer frames. `MASSES_ONLY=1`
+//! stops after the zone masses; `REPEAT=1` only times the masses, each frame 20 times over
+//! (for a profile of them alone).
 //!
 //! `cargo run --release -p gazemap-attention --example bench_attention [DRIVERS]`
 
@@ -86,6 +88,7 @@ fn main() {
         rayon::current_num_threads()
     );
 
+    // `REPEAT=1`: the masses alone, each frame of every 5th 20 times over (for a profile).
     if std::env::var_os("REPEAT").is_some() {
         let sample: Vec<&PredictedFrame> = predicted.iter().step_by(5).collect();
         let mut w = MassWorkspace::default();
@@ -99,7 +102,7 @@ fn main() {
             total += t.elapsed().as_secs_f64();
         }
         println!(
-            "repeat (cells cached): {:.2} µs per frame",
+            "zone masses, each frame 20 times over: {:.2} µs per frame wall, one thread",
             total * 1e6 / (20 * sample.len()) as f64
         );
         return;
@@ -271,7 +274,7 @@ fn main() {
         }
     }
     println!(
-        "reference grid: {:.1} µs per frame ({} frames); largest difference to the column masses {largest:.2e}",
+        "reference grid: {:.1} µs per frame ({} frames); largest difference to the masses {largest:.2e}",
         reference_s * 1e6 / sample.len() as f64,
         sample.len()
     );

@@ -10,16 +10,22 @@
 //! mapped to the driver-camera frame point by point through the frame's [`TargetFrame`], so the
 //! cells are exact in the space they are defined in, whatever the marker mapping.
 //!
-//! **Masses.** [`ZoneSet::masses`] integrates column by column (module `columns`): for a fixed
+//! **Masses.** [`ZoneSet::masses`] integrates by contours (module `contour`): by Green's
+//! theorem a zone's mass is a sum of line integrals over its marker cells' boundaries
+//! (great-circle arcs between cells of different zones and cut-off arcs, closed form on the
+//! sphere) in the Gaussian's whitened plane, with the Gaussian reflected across a model pole
+//! where it reaches past one. Where that does not apply (no "elsewhere", a cell winding around
+//! a pole, very wide σ) it integrates column by column (module `columns`): for a fixed
 //! θ the model-space directions run along a great circle, on which the marker cells (the
 //! normal cones of the convex hull of the markers projected on the circle's plane) and the
 //! cut-off are closed form, so a column's mass in each zone is a sum of normal-CDF differences
 //! in φ; the columns are integrated over θ by Gauss–Lobatto on the smooth pieces between the
-//! closed-form kinks of the cells (module `kinks`). Several times faster in CPU
+//! closed-form kinks of the cells (module `kinks`). Both are several times faster in CPU
 //! time than the adaptive grid kept as [`ZoneSet::masses_reference`] (module `quadrature`: the
-//! tests' reference and the method of polygon zones; BENCHMARKS.md), with which it agrees to
-//! 3e-3, the grid's own error (tested on random distributions and head positions). Both sum to
-//! 1 and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
+//! tests' reference and the method of polygon zones; BENCHMARKS.md), with which they agree to
+//! 3e-3, the grid's own error (tested on random distributions and head positions); the
+//! columns converged to 1e-9 ([`ZoneSet::masses_converged_of`]) are the reference of both.
+//! They sum to 1 and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
 //! distributions on zone boundaries). A classification's margin (the angle a direction can
 //! move before another zone's marker is nearer, or before the cut-off) is a lower bound: the
 //! angle to a marker is 1-Lipschitz in the direction.

@@ -1,5 +1,6 @@
-//! The zone masses by columns of the predicted Gaussian (the method of [`ZoneSet::masses`] for
-//! marker cells; the reference grid of [`super::quadrature`] checks it).
+//! The zone masses by columns of the predicted Gaussian (the fallback of [`ZoneSet::masses`]'s
+//! contours, module `contour`, and, converged, the reference of both; the reference grid of
+//! [`super::quadrature`] checks it).
 //!
 //! For a fixed θ the model-space directions `d(φ) = cos φ·a + sin φ·b`
 //! (`a = (−sin θ, 0, −cos θ)`, `b = (0, 1, 0)`) run along a great circle at unit speed, and on
@@ -151,8 +152,9 @@ impl ZoneSet {
     /// The probability mass of a predicted distribution in each zone (sums to 1), written into
     /// `out` (length [`ZoneSet::len`]). `head_camera` is the measured head position (apex of
     /// the marker cells), `frame` the map of the model's angle space to the camera frame.
-    /// Columns with closed-form cell boundaries (module `zones::columns`); zone sets with
-    /// polygons, and distributions wider than σφ = 30°, use the reference grid
+    /// Contour integrals over the cells' boundaries (module `zones::contour`), or where they do
+    /// not apply columns with closed-form cell boundaries (module `zones::columns`); zone sets
+    /// with polygons, and distributions wider than σφ = 30°, use the reference grid
     /// ([`ZoneSet::masses_reference`]).
     pub fn masses(
         &self,

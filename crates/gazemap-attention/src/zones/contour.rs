@@ -4,38 +4,47 @@
 //!
 //! **The identity.** In the whitened plane `z = L⁻¹((θ, φ) − μ)` of the predicted Gaussian
 //! (`LLᵀ` its covariance), the standard normal's mass in a region R is, by Green's theorem with
-//! the radial field whose divergence is the density,
-//! `(1/2π) ∮_∂R (1 − e^{−|z|²/2}) dα`, α the polar angle of z, over the positively oriented
-//! boundary. Along a boundary curve `z(s)` the integrand is `g(|z|²) (z × z')` with
-//! `g(t) = (1 − e^{−t/2}) / t` (entire), so it is smooth everywhere, through the mean too, and
-//! where the boundary is farther than [`FAR`] from the mean it is `dα` to 1e-7: a closed form
-//! (the angle the piece subtends).
+//! the radial field whose divergence is the density, `(1/2π) ∮_∂R (1 − e^{−|z|²/2}) dα`, α the
+//! polar angle of z, over the positively oriented boundary. Along a boundary curve `z(s)` the
+//! integrand is `g(|z|²) (z × z')` with `g(t) = (1 − e^{−t/2}) / t` (entire): smooth
+//! everywhere, through the mean too.
 //!
 //! **The boundaries.** A marker's cell is the set of directions (driver-camera frame, seen
 //! from the head) closer to it than to any other marker and within the cut-off c. In the
-//! gnomonic chart at the marker's direction `u` (basis `e1, e2`, `e1 × e2 = u`) the Voronoi
-//! half-spaces of the markers within 2c are half-planes and the cut-off is the disk of radius
-//! tan c: the cell is a convex polygon clipped by a disk, so its boundary is a cyclic list of
-//! great-circle arcs (an edge shared with marker j) and cut-off arcs, counter-clockwise about
-//! `u`. Each is a curve `d(s) = C + cos s·A + sin s·B` that stays one under the linear map to
-//! model space (the frame's map of angles), then `θ = atan2(−d_x, −d_z)` (the branch within π
-//! of μθ), `φ = atan2(d_y, |d_xz|)`, with their derivatives in closed form. The chart and the
-//! maps preserve orientation, so a zone's mass is the sum of its cells' contour integrals: an
-//! edge between two cells of one zone is never integrated, an edge between zones once (+ to
-//! one, − to the other), "elsewhere" is the rest.
+//! gnomonic chart at the marker's direction `u` (basis `e1, e2`, `e1 × e2 = u`) the half-spaces
+//! of its Delaunay neighbours within 2c (module `kinks`' triangulation, kept across frames) are
+//! half-planes and the cut-off is the disk of radius tan c: the cell is a convex polygon cut
+//! by a disk, so its boundary is a cycle of great-circle arcs (an edge shared with marker j)
+//! and cut-off arcs, counter-clockwise about `u`. Each is a curve `d(s) = C + cos s·A + sin s·B`
+//! that stays one under the linear map to model space (the frame's map of angles); then
+//! `θ = atan2(−d_x, −d_z)`, `φ = atan2(d_y, |d_xz|)` with their derivatives in closed form. The
+//! chart and the maps preserve orientation, so a zone's mass is the sum of its cells' contour
+//! integrals: an edge between two cells of one zone is not integrated, an edge between zones
+//! once (+ to one, − to the other), "elsewhere" is the rest. A cell is integrated in the branch
+//! of θ centred on its marker's, so its contour is closed unless it winds around a pole; two
+//! cells share an edge's integral only when their branches agree.
+//!
+//! **Beyond the poles.** The plane's points past φ = ∓π/2 are the directions of
+//! `(θ + π, ∓π − φ)`: their mass in a cell is that of the reflected Gaussian (mean
+//! `(μθ + π, ∓π − μφ)`, correlation −ρ) over the cell's chart, integrated with the prediction
+//! when the mean is within 4.5 σφ of a pole (the mass left beyond is below 3.4e-6).
 //!
 //! **The quadrature.** Each curve is bisected (in s) while the whitened length of a part,
-//! estimated by the chord through its middle, exceeds [`LEAF`], and each part takes five-point
-//! Gauss–Legendre (its middle is the centre node): exact for degree 9, about 1e-9 for a part
-//! of whitened length 2 (the integrand varies on the Gaussian's scale, 1). A part that stays
-//! farther than [`FAR`] takes the closed form.
+//! estimated by the chord through its middle, exceeds [`LEAF`]; a part takes five-point
+//! Gauss–Lobatto (its ends are the neighbours', its middle the length estimate's: two new
+//! points). A part that stays farther than [`FAR`] from the mean (its ends, or its ends and
+//! middle) takes the angle Δα it subtends times one minus the mean of `e^{−r²/2}` (trapezoid on
+//! its ends, Simpson with its middle; the term is below 1.1e-2 there). Against the columns
+//! converged to 1e-9 on the study's frames the largest error is 4e-5 (docs/attention.md).
 //!
-//! **Where it does not apply** (the caller falls back to the columns): no "elsewhere" zone,
-//! markers closer than 1e-6 rad, a cut-off of 60° or more, a mean within 4.5 σ of a model-space
-//! pole (the mass beyond the chart would be lost), a boundary that crosses the chart's seam
-//! (θ = μθ ± π) or its pole within the Gaussian (the bisection does not converge), and any
-//! zone out of [−1e-6, 1 + 1e-6]. A cell certainly farther than [`SKIP`] from the mean (its
-//! marker's angle less the cut-off, over the σ and the map's Lipschitz constant) is not built.
+//! **Where it does not apply** (the caller falls back to the columns, counted by reason): no
+//! "elsewhere" zone, markers closer than 1e-6 rad, a cut-off of 60° or more, σθ above 40° (the
+//! mass past θ = μθ ± π would be lost), a boundary whose bisection does not end (a cell that
+//! winds around a model pole or crosses its branch's seam), a cell's boundary that is not a
+//! proper cycle, a shared edge outside the other cell's branch, and any zone out of
+//! [−1e-6, 1 + 1e-6]. A cell certainly farther than [`SKIP`] from the mean (its marker's angle
+//! less the cut-off, over the σ and the map's Lipschitz constant, in the camera frame and in
+//! model space) is not built.
 
 use std::f64::consts::{PI, TAU};
 
@@ -46,12 +55,12 @@ use super::column::{atan2_fast, sin_cos_near};
 use super::kinks::CellGeometry;
 use super::{AngleGaussian, ZoneSet, to_camera};
 
-/// Whitened radius beyond which a part of a boundary takes the closed form `Δα` (the
-/// integrand's `e^{−r²/2}` there is below 5.3e-7).
+/// Whitened radius beyond which a part of a boundary takes `Δα (1 − e^{−r²/2})` with the
+/// tail term by the trapezoid or Simpson's rule (the term is below e^{−4.5} = 1.1e-2 there).
 const FAR: f64 = 3.0;
 /// Whitened distance beyond which a cell is not built (its mass is below e^{−5.5²/2} = 2.7e-7).
 const SKIP: f64 = 5.5;
-/// Largest whitened length of a part integrated by one five-point Gauss–Legendre rule.
+/// Largest whitened length of a part integrated by one five-point Gauss–Lobatto rule.
 const LEAF: f64 = 3.0;
 /// Most bisections of a curve (a part still longer is a seam or pole crossing: fallback).
 const MAX_DEPTH: u32 = 16;
