@@ -117,11 +117,15 @@ fn zone_masses_sum_to_one_and_match_sampling() {
             ));
         }
     }
+    // The columns too (the contours' fallback; the default takes the contours).
+    let mut columns = MassWorkspace::columns_only();
+    let mut by_columns = vec![0.0; zones.len()];
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let n = 4_000_000;
     for (d, frame) in cases {
         let frame: TargetFrame = frame;
         zones.masses(&d, &frame, &head, &mut work, &mut out);
+        zones.masses(&d, &frame, &head, &mut columns, &mut by_columns);
         let sum: f64 = out.iter().sum();
         assert!((sum - 1.0).abs() < 1e-12, "sum {sum}");
         let nt = Normal::new(d.theta, d.sd_theta).unwrap();
@@ -146,6 +150,12 @@ fn zone_masses_sum_to_one_and_match_sampling() {
                     .map(|&c| c as f64 / n as f64)
                     .collect::<Vec<_>>()
             );
+            assert!(
+                (by_columns[z] - mc).abs() < 1e-3,
+                "{d:?} zone {}: columns {}, sampling {mc}",
+                zones.zones()[z].name,
+                by_columns[z]
+            );
             if mc > 0.01 {
                 mixed += 1;
             }
@@ -155,7 +165,7 @@ fn zone_masses_sum_to_one_and_match_sampling() {
 }
 
 #[test]
-fn column_masses_agree_with_the_reference_grid() {
+fn masses_agree_with_the_reference_grid() {
     // Random distributions (σθ log-uniform in 1°–25°, σφ/σθ in 1/4–4 within the same range, means within 10° of a random
     // marker, so most straddle zone boundaries) and head positions, in the three frames of the
     // model's angle space: the column method against the adaptive reference grid (both match
@@ -241,7 +251,7 @@ fn column_masses_agree_with_the_reference_grid() {
     // The grid's own error reaches 2.7e-3 on wide distributions (σ of 20° and more): where
     // the two differ most, 4 million samples decide (standard error ≤ 2.5e-4, so 1e-3 is
     // four of them). On every case that differed by more than 1e-3 sampling sided with the
-    // column method.
+    // quadrature (the columns when they were the default, the contours since).
     assert!(
         worst.0 < 3e-3,
         "largest difference {}: {}",
@@ -265,7 +275,7 @@ fn column_masses_agree_with_the_reference_grid() {
             let mc = c as f64 / n as f64;
             assert!(
                 (q - mc).abs() < 1e-3,
-                "{d:?} {frame:?} zone {}: columns {q}, sampling {mc}, grid {}",
+                "{d:?} {frame:?} zone {}: masses {q}, sampling {mc}, grid {}",
                 zones.zones()[z].name,
                 slow[z]
             );
