@@ -604,9 +604,6 @@ fn the_contours_agree_at_other_cut_offs() {
 }
 
 #[test]
-#[ignore = "the columns' fallback misses 3.4e-3 of the left mirror's mass at cut-offs of 30° and 45° \
-            in the Eq. 1 frame (0.45, 0.2, 0.25), 1.3e-3 at 45° in a rotated frame: pinned in \
-            the_columns_miss_mass_at_wide_cut_offs"]
 fn other_cut_offs() {
     // As `the_contours_agree_at_other_cut_offs`, every case within 1e-3 of the converged
     // columns, whichever method gave it.
@@ -622,9 +619,6 @@ fn other_cut_offs() {
 /// column's cells, not the θ quadrature, it seems; at the default 20° the same Gaussian is
 /// within 1.7e-4.
 #[test]
-#[ignore = "the columns' pieces miss 3.4e-3 (30°, 45°, 180° without elsewhere: Eq. 1 frame), 1.3e-3 \
-            (45°: rotated frame) and 1.2e-3 (180° without elsewhere: rotated frame) against the \
-            converged columns and sampling"]
 fn the_columns_miss_mass_at_wide_cut_offs() {
     let markers = study_markers();
     let scaled = (

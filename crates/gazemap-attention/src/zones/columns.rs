@@ -24,7 +24,11 @@
 //! pieces, each integrated by five-point Gauss–Lobatto (ends shared with the neighbours;
 //! an end at a tangency through `x = s²`, so that the square-root onset is smooth), halved
 //! while the difference to Simpson's rule on the same nodes exceeds [`PIECE_TOL`] of its
-//! width; a piece carrying less than [`SMALL_MASS`] takes Simpson's rule. The former adaptive
+//! width; a piece carrying less than [`SMALL_MASS`] takes Simpson's rule on its ends and middle
+//! where the columns' shares there spread by less than the tolerance over its mass (else it is
+//! integrated as the others: a zone filling whole columns up to a kink and none after it, as a
+//! wide cut-off's cell beside a boundary nearly along the columns, is a peak at the piece's end
+//! that Simpson's three nodes miss, up to half the piece's mass). The former adaptive
 //! Simpson over dyadic nodes, converged to 1e-9, is the reference
 //! ([`ZoneSet::masses_converged_of`]). A frame whose mean's certified margin exceeds the angular
 //! radius of the r = 5.26 disk (mass beyond 1e-6) takes one classification.
@@ -53,7 +57,8 @@ const DISK: f64 = 5.26;
 /// from the column's conditional mean in its σ) are not breaks of the θ quadrature.
 const KINK_R: f64 = 4.0;
 /// A piece (or part of one) carrying less Gaussian mass than this takes Simpson's rule on its
-/// ends and middle, without an error estimate.
+/// ends and middle when the columns' shares spread there by at most [`PIECE_TOL`] of its
+/// t-width over this mass (no Lobatto nodes, no error estimate beyond that spread).
 const SMALL_MASS: f64 = 1e-2;
 /// Tolerance of a piece's quadrature: per unit of t-width, on the Lobatto–Simpson difference.
 const PIECE_TOL: f64 = 3e-3;
@@ -535,7 +540,9 @@ struct End {
 /// when `ends.2` says so): the interval is accepted when the difference to Simpson's rule on
 /// its ends and middle (an estimate of Simpson's error, far above Lobatto's own on a smooth
 /// piece) is below [`PIECE_TOL`] times its t-width in every zone, else halved (sharing the
-/// middle column). Adds the masses to `out`; returns the columns taken.
+/// middle column). An interval of less than [`SMALL_MASS`] first takes its middle column and
+/// Simpson's rule alone if the shares of the three columns spread by less than that tolerance
+/// over its mass. Adds the masses to `out`; returns the columns taken.
 #[allow(clippy::too_many_arguments)]
 fn lobatto(
     c: &Columns<'_>,
@@ -550,36 +557,60 @@ fn lobatto(
 ) -> usize {
     let m = arena.len();
     let h = s1 - s0;
-    if e1.mass - e0.mass < SMALL_MASS {
-        // Little mass: Simpson's rule on the ends and one middle column.
-        arena.resize(m + k, 0.0);
-        let gm = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m..m + k]).1;
+    let width = p.w * (p.x(s1).0 - p.x(s0).0);
+    arena.resize(m + 3 * k, 0.0);
+    let mut g = [e0.weight, 0.0, 0.0, 0.0, e1.weight];
+    let mass = e1.mass - e0.mass;
+    // The interior columns in order, then the right end (consecutive columns share their
+    // chain); a piece of little mass takes the middle one first.
+    let (mut u_mid, mut done) = (0.0, [false; 3]);
+    if mass < SMALL_MASS {
+        let (u, w) = column_at(c, p, s0 + 0.5 * h, q, &mut arena[m + k..m + 2 * k]);
+        (u_mid, g[2], done[1]) = (u, w, true);
         if pending {
             c.column_replayed(e1.u, q, &mut arena[e1.at..e1.at + k]);
         }
-        for (z, o) in out.iter_mut().enumerate() {
-            *o += h / 6.0
-                * (e0.weight * arena[e0.at + z]
-                    + 4.0 * gm * arena[m + z]
-                    + e1.weight * arena[e1.at + z]);
+        // Simpson's rule on the ends and the middle, where the columns' shares barely change
+        // across them: the piece's mass times their largest spread within the tolerance. (A
+        // zone filling the columns on one side of a kink and none on the other, whole columns
+        // of a cell beside a boundary nearly along them, lost half of a small piece's mass to
+        // Simpson's rule alone.) Else the interval goes on as any other.
+        let nodes = [(e0.at, e0.weight), (m + k, g[2]), (e1.at, e1.weight)];
+        let mut spread = 0.0f64;
+        for z in 0..k {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for &(at, w) in &nodes {
+                if w > 0.0 {
+                    lo = lo.min(arena[at + z]);
+                    hi = hi.max(arena[at + z]);
+                }
+            }
+            spread = spread.max(hi - lo);
         }
-        arena.truncate(m);
-        return 1;
+        if mass * spread <= PIECE_TOL * width || depth >= MAX_DEPTH {
+            for (z, o) in out.iter_mut().enumerate() {
+                *o += h / 6.0
+                    * (e0.weight * arena[e0.at + z]
+                        + 4.0 * g[2] * arena[m + k + z]
+                        + e1.weight * arena[e1.at + z]);
+            }
+            arena.truncate(m);
+            return 1;
+        }
     }
-    arena.resize(m + 3 * k, 0.0);
-    let mut g = [e0.weight, 0.0, 0.0, 0.0, e1.weight];
-    let mut u_mid = 0.0;
     for (i, x) in LOBATTO_X.iter().enumerate() {
+        if done[i] {
+            continue;
+        }
         let (u, w) = column_at(c, p, s0 + h * x, q, &mut arena[m + i * k..m + (i + 1) * k]);
         g[i + 1] = w;
         if i == 1 {
             u_mid = u;
         }
     }
-    if pending {
+    if pending && mass >= SMALL_MASS {
         c.column_replayed(e1.u, q, &mut arena[e1.at..e1.at + k]);
     }
-    let width = p.w * (p.x(s1).0 - p.x(s0).0);
     let offsets = [e0.at, m, m + k, m + 2 * k, e1.at];
     let mut err = 0.0f64;
     for z in 0..k {
@@ -1127,5 +1158,80 @@ mod tests {
             );
         }
         assert!(fired >= 20, "the shortcut fired {fired} times");
+    }
+
+    #[test]
+    fn a_zone_filling_the_columns_up_to_a_kink_keeps_its_mass() {
+        // At cut-offs of 30° and 45° in an Eq. 1 frame the left mirror's cell fills whole
+        // columns (every φ of the window) in the tail of θ, up to the kink where it ends: the
+        // tail piece before that break carries under 1 % of the mass, and Simpson's rule on
+        // its ends and middle gave the mirror 0.0039 against 0.0073 (the converged columns and
+        // 1e6 samples, `tests/contour.rs`). The columns themselves are right: their integral
+        // on 2 000 midpoints in t agrees with the converged reference; the pieces now agree
+        // within 1e-4.
+        let markers = Car::new(&Config::default().car).unwrap().markers().clone();
+        let mut zones = ZoneSet::from_markers(&markers).unwrap();
+        let g = AngleGaussian::independent(GazeDistribution {
+            theta: -0.2756498100610633,
+            phi: 0.47892651381511653,
+            sd_theta: 0.20718884367028087,
+            sd_phi: 0.13450403226184596,
+        });
+        let s = Vector3::new(0.45, 0.2, 0.25);
+        let frame = TargetFrame::Scaled(s);
+        let head = Point3::new(
+            -0.002706383430822565,
+            0.000124194730941651,
+            0.7776070511395498,
+        );
+        let k = zones.len();
+        let mirror = zones.marker_zone[markers.iter().position(|m| m.id == 14).unwrap()];
+        for cutoff in [30f64, 45.0] {
+            zones.cutoff_cos = cutoff.to_radians().cos();
+            let (mut a, mut b, mut dense) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+            zones.masses_of(
+                &g,
+                &frame,
+                &head,
+                &mut MassWorkspace::columns_only(),
+                &mut a,
+            );
+            let mut work = MassWorkspace::default();
+            zones.masses_converged_of(&g, &frame, &head, &mut work, &mut b);
+            let mut units = Vec::new();
+            zones.marker_directions(&head, &mut units);
+            let model: Vec<Vector3<f64>> = units.iter().map(|u| u.component_mul(&s)).collect();
+            let d = g.dist;
+            let c = Columns {
+                zones: &zones,
+                d,
+                rho: 0.0,
+                model: &model,
+                scale: Some(s),
+                beyond: zones.elsewhere.unwrap_or(zones.road),
+                window: (
+                    (d.phi - FAST_WINDOW * d.sd_phi).sin_cos(),
+                    (d.phi + FAST_WINDOW * d.sd_phi).sin_cos(),
+                ),
+                half: FAST_WINDOW,
+                theta_sc: d.theta.sin_cos(),
+            };
+            let (mut column, mut scratch) = (vec![0.0; k], ColumnScratch::default());
+            let n = 2000;
+            for i in 0..n {
+                let u = 2.0 * inverse_normal_cdf((i as f64 + 0.5) / n as f64);
+                c.column(u, &mut scratch, &mut column);
+                let w = 2.0 * (-0.375 * u * u).exp() / n as f64;
+                dense.iter_mut().zip(&column).for_each(|(o, x)| *o += w * x);
+            }
+            assert!((b[mirror] - 0.00733).abs() < 1e-4, "{cutoff}°: {b:?}");
+            for z in 0..k {
+                assert!(
+                    (dense[z] - b[z]).abs() < 1e-4,
+                    "{cutoff}°: {dense:?} vs {b:?}"
+                );
+                assert!((a[z] - b[z]).abs() < 1e-4, "{cutoff}°: {a:?} vs {b:?}");
+            }
+        }
     }
 }
