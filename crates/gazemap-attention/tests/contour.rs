@@ -8,11 +8,11 @@
 //! masses are finite, non-negative and sum to 1, and the contour counters say which method gave
 //! them (the contours, one of their fallbacks, or the single-zone shortcut before either).
 //!
-//! A known failure, reduced to its smallest case and ignored until the method is fixed: the
-//! columns (the contours' fallback) miss up to 3.4e-3 at cut-offs of 30° and more
-//! (`the_columns_miss_mass_at_wide_cut_offs`). A mean whose θ is exactly a marker's with the
-//! reflected Gaussian on lost up to 2.4e-2 to "elsewhere" before its fix
-//! (`a_mean_exactly_pi_from_the_reflected_mean`).
+//! Two defects these tests found, each kept as its smallest case: the columns (the contours'
+//! fallback) missed up to 3.4e-3 at cut-offs of 30° and more, where a small θ piece took
+//! Simpson's rule unchecked (`the_columns_keep_the_mass_at_wide_cut_offs`), and a mean whose θ is
+//! exactly a marker's with the reflected Gaussian on lost up to 2.4e-2 to "elsewhere"
+//! (`a_mean_exactly_pi_from_the_reflected_mean`). Both are fixed.
 
 use gazemap_attention::{AngleGaussian, MassWorkspace, ZoneSet};
 use gazemap_formats::{Marker, MarkerGroup, MarkerSet, ZoneRole, ZoneSpec, ZonesFile};
@@ -588,8 +588,7 @@ fn the_contours_agree_at_other_cut_offs() {
     // The default zones of the study's car with cut-offs of 10° (cells that do not touch:
     // "elsewhere" between them), 30° and 45° (caps far out; cells reaching near the model
     // pole in the Eq. 1 frames): every case the contours gave is within 1e-3 of the converged
-    // columns. The cases handed to the columns are checked in `other_cut_offs` (ignored: the
-    // columns miss 3.4e-3 there, `the_columns_miss_mass_at_wide_cut_offs`).
+    // columns. The cases handed to the columns are checked too in `other_cut_offs`.
     let counts = cut_off_cases(false);
     // The contours give nearly all cases at 10°; at 30° and 45° most boundaries near the
     // model pole end the bisection (the "seam" fallback), so only some.
@@ -610,16 +609,16 @@ fn other_cut_offs() {
     cut_off_cases(true);
 }
 
-/// The smallest failing cases found: a Gaussian of the study's car whose masses by the columns'
-/// pieces (the contours' fallback) miss 3.4e-3 in an Eq. 1 frame once the cut-off is 30° or
-/// more (also without "elsewhere", cut-off 180°), and in rotated frames a case that misses
-/// 1.3e-3 at 45° and one that misses 1.2e-3 without "elsewhere"; the converged columns agree
-/// with sampling. In the first case the columns give the left mirror about half its mass
-/// (0.0039 against 0.0073), and still 0.0034 against 0.0042 with σθ = 3° at θ = −36.8°: a
-/// column's cells, not the θ quadrature, it seems; at the default 20° the same Gaussian is
-/// within 1.7e-4.
+/// The smallest failing cases found, fixed since: a Gaussian of the study's car whose masses
+/// by the columns' pieces (the contours' fallback) missed 3.4e-3 in an Eq. 1 frame once the
+/// cut-off is 30° or more (also without "elsewhere", cut-off 180°), and in rotated frames a
+/// case that missed 1.3e-3 at 45° and one that missed 1.2e-3 without "elsewhere"; the
+/// converged columns agree with sampling. The columns gave the left mirror about half its mass
+/// (0.0039 against 0.0073): the θ quadrature's small tail piece took Simpson's rule on its
+/// ends and middle unchecked, while the mirror filled its columns up to just before the piece's
+/// end (a kink) and none at it.
 #[test]
-fn the_columns_miss_mass_at_wide_cut_offs() {
+fn the_columns_keep_the_mass_at_wide_cut_offs() {
     let markers = study_markers();
     let scaled = (
         AngleGaussian {
@@ -765,7 +764,7 @@ fn without_elsewhere_the_columns_give_the_masses() {
     assert_eq!(zones.elsewhere(), None);
     let mut rng = ChaCha8Rng::seed_from_u64(666);
     // Every case is the columns': their differences from the converged columns are printed, not
-    // failures here (one of them, 1.2e-3, is pinned in `the_columns_miss_mass_at_wide_cut_offs`).
+    // failures here (one of them, once 1.2e-3, is kept in `the_columns_keep_the_mass_at_wide_cut_offs`).
     let mut c = Checker::new(&zones);
     c.strict = false;
     let mut columns = MassWorkspace::columns_only();
