@@ -152,6 +152,21 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// [`Checker::check`] of a random case of the study's car (`random_head`, `frame_of`,
+    /// `random_gaussian`), within [`TOL`]: the case and its results.
+    fn check_random(
+        &mut self,
+        markers: &MarkerSet,
+        case: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> (AngleGaussian, TargetFrame, Point3<f64>, Vec<f64>, Method) {
+        let head = random_head(rng);
+        let frame = frame_of(case, rng);
+        let g = random_gaussian(markers, &head, &frame, case, rng);
+        let (m, method, _) = self.check(&g, &frame, &head, TOL);
+        (g, frame, head, m, method)
+    }
+
     fn cases(&self) -> usize {
         self.contours + self.fallbacks.iter().sum::<usize>() + self.shortcuts
     }
@@ -262,10 +277,7 @@ fn the_contours_agree_with_the_converged_columns_on_the_study_car() {
     let mut c = Checker::new(&zones);
     let mut straddling = 0;
     for case in 0..60 {
-        let head = random_head(&mut rng);
-        let frame = frame_of(case, &mut rng);
-        let g = random_gaussian(&markers, &head, &frame, case, &mut rng);
-        let (m, _, _) = c.check(&g, &frame, &head, TOL);
+        let (_, _, _, m, _) = c.check_random(&markers, case, &mut rng);
         if m.iter().filter(|&&p| p > 0.01).count() >= 2 {
             straddling += 1;
         }
@@ -461,10 +473,7 @@ fn every_marker_its_own_zone() {
     let mut c = Checker::new(&zones);
     let mut most_zones = 0;
     for case in 0..40 {
-        let head = random_head(&mut rng);
-        let frame = frame_of(case, &mut rng);
-        let g = random_gaussian(&markers, &head, &frame, case, &mut rng);
-        let (m, _, _) = c.check(&g, &frame, &head, TOL);
+        let (_, _, _, m, _) = c.check_random(&markers, case, &mut rng);
         most_zones = most_zones.max(m.iter().filter(|&&p| p > 0.01).count());
     }
     c.report("every marker its own zone");
@@ -566,10 +575,7 @@ fn cut_off_cases(strict: bool) -> Vec<(f64, usize, usize)> {
         c.strict = strict;
         let cases = 24;
         for case in 0..cases {
-            let head = random_head(&mut rng);
-            let frame = frame_of(case, &mut rng);
-            let g = random_gaussian(&markers, &head, &frame, case, &mut rng);
-            c.check(&g, &frame, &head, TOL);
+            c.check_random(&markers, case, &mut rng);
         }
         failures.extend(c.summary(&format!("cut-off {cutoff_deg}°")));
         counts.push((cutoff_deg, c.contours, cases));
@@ -771,10 +777,7 @@ fn without_elsewhere_the_columns_give_the_masses() {
     let mut plain = vec![0.0; zones.len()];
     let cases = 16;
     for case in 0..cases {
-        let head = random_head(&mut rng);
-        let frame = frame_of(case, &mut rng);
-        let g = random_gaussian(&markers, &head, &frame, case, &mut rng);
-        let (m, method, _) = c.check(&g, &frame, &head, TOL);
+        let (g, frame, head, m, method) = c.check_random(&markers, case, &mut rng);
         zones.masses_of(&g, &frame, &head, &mut columns, &mut plain);
         for (a, b) in m.iter().zip(&plain) {
             assert!(

@@ -222,9 +222,8 @@ impl ZoneSet {
             out[centre.zone] = 1.0;
             return;
         }
-        if !work.converged
-            && !work.force_columns
-            && contour::masses(
+        if !work.converged && !work.force_columns {
+            let outcome = contour::masses(
                 self,
                 g,
                 frame,
@@ -232,9 +231,10 @@ impl ZoneSet {
                 (lipschitz, sd_max),
                 &mut work.contour,
                 out,
-            )
-        {
-            return;
+            );
+            if work.contour.record(outcome, out) {
+                return;
+            }
         }
         let (scale, model) = (
             match frame {

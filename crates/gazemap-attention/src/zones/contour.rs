@@ -74,7 +74,7 @@ const LOBATTO_W: [f64; 3] = [0.1, 49.0 / 90.0, 32.0 / 45.0];
 
 /// Why a frame's masses were handed to the columns.
 #[derive(Debug, Clone, Copy)]
-enum Fallback {
+pub(super) enum Fallback {
     /// No "elsewhere", a cut-off of 60° or more, coincident markers, a degenerate map.
     Unsupported,
     /// A spread beyond θ = μθ ± π (σθ over 40°).
@@ -423,33 +423,30 @@ fn clip(
     std::mem::swap(poly, next);
 }
 
-/// The zone masses of `g` by the cells' contours into `out` (sums to 1), or `false` where the
-/// method does not apply (module docs) and the caller takes the columns. `units`: the unit
-/// directions from the head to the markers (camera frame); `spread`: the Lipschitz constant
-/// of the map from model to camera directions and the largest principal σ.
-pub(super) fn masses(
-    zones: &ZoneSet,
-    g: &AngleGaussian,
-    frame: &TargetFrame,
-    units: &[Vector3<f64>],
-    spread: (f64, f64),
-    s: &mut ContourScratch,
-    out: &mut [f64],
-) -> bool {
-    match masses_or_none(zones, g, frame, units, spread, s, out) {
-        Ok(()) => {
-            s.frames += 1;
-            true
-        }
-        Err(why) => {
-            s.fallbacks[why as usize] += 1;
-            out.iter_mut().for_each(|v| *v = 0.0);
-            false
+impl ContourScratch {
+    /// Counts a frame's outcome of [`masses`]: whether the contours gave its masses; if not,
+    /// `out` is cleared for the columns.
+    pub(super) fn record(&mut self, outcome: Result<(), Fallback>, out: &mut [f64]) -> bool {
+        match outcome {
+            Ok(()) => {
+                self.frames += 1;
+                true
+            }
+            Err(why) => {
+                self.fallbacks[why as usize] += 1;
+                out.iter_mut().for_each(|v| *v = 0.0);
+                false
+            }
         }
     }
 }
 
-fn masses_or_none(
+/// The zone masses of `g` by the cells' contours into `out` (sums to 1), or why the method
+/// does not apply (module docs; the caller takes the columns after
+/// [`ContourScratch::record`]). `units`: the unit directions from the head to the markers
+/// (camera frame); `spread`: the Lipschitz constant of the map from model to camera directions
+/// and the largest principal σ.
+pub(super) fn masses(
     zones: &ZoneSet,
     g: &AngleGaussian,
     frame: &TargetFrame,
