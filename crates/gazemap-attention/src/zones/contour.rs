@@ -474,7 +474,8 @@ pub(super) fn masses(
     let to_model = |v: Vector3<f64>| map.apply(v);
     // Beyond a pole (φ = ∓π/2) the plane's directions are those of (θ + π, ∓π − φ): the mass
     // there is that of the reflected Gaussian (mean (μθ + π, ∓π − μφ), correlation −ρ) over
-    // the chart, integrated with the prediction where it is within 6 σφ of the pole.
+    // the chart, integrated with the prediction where its mean is within 4.5 σφ of the pole
+    // (the mass left beyond is below 3.4e-6).
     let plane = |mu, rho: f64| Plane {
         mu,
         inv_sd: (1.0 / d.sd_theta, 1.0 / d.sd_phi),
