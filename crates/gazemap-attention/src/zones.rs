@@ -41,6 +41,7 @@ use rayon::prelude::*;
 
 use crate::AttentionError;
 
+mod cells;
 mod column;
 mod columns;
 mod contour;

@@ -14,7 +14,7 @@
 //! gnomonic chart at the marker's direction `u` (basis `e1, e2`, `e1 × e2 = u`) the half-spaces
 //! of its Delaunay neighbours within 2c (module `kinks`' triangulation, kept across frames) are
 //! half-planes and the cut-off is the disk of radius tan c: the cell is a convex polygon cut
-//! by a disk, so its boundary is a cycle of great-circle arcs (an edge shared with marker j)
+//! by a disk (built per frame by module `cells`), so its boundary is a cycle of great-circle arcs (an edge shared with marker j)
 //! and cut-off arcs, counter-clockwise about `u`. Each is a curve `d(s) = C + cos s·A + sin s·B`
 //! that stays one under the linear map to model space (the frame's map of angles); then
 //! `θ = atan2(−d_x, −d_z)`, `φ = atan2(d_y, |d_xz|)` with their derivatives in closed form. The
@@ -51,6 +51,7 @@ use std::f64::consts::{PI, TAU};
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Rotation3, Vector3};
 
+use super::cells::{Cells, Edge, NONE};
 use super::column::{atan2_fast, sin_cos_near};
 use super::kinks::CellGeometry;
 use super::{AngleGaussian, ZoneSet, to_camera};
@@ -64,8 +65,6 @@ const SKIP: f64 = 5.5;
 const LEAF: f64 = 3.0;
 /// Most bisections of a curve (a part still longer is a seam or pole crossing: fallback).
 const MAX_DEPTH: u32 = 16;
-/// No Voronoi neighbour (an edge of the chart's initial square).
-const NONE: usize = usize::MAX;
 
 /// Five-point Gauss–Lobatto on [−1, 1]: the interior nodes ±√(3/7) (and 0, ±1), and the
 /// weights of the ends, of ±√(3/7) and of the centre (Abramowitz & Stegun 25.4.32).
@@ -85,36 +84,9 @@ pub(super) enum Fallback {
     Topology,
 }
 
-/// A piece of a cell's boundary: what it is, and where it starts in the cell's gnomonic chart
-/// (it ends where the next piece of the cycle starts).
-#[derive(Debug, Clone, Copy)]
-struct Piece {
-    edge: Edge,
-    x: [f64; 2],
-}
-
-/// A marker's cell: its pieces (a range of [`Cells::pieces`]) and its gnomonic chart.
-#[derive(Debug, Clone, Copy)]
-struct Cell {
-    first: usize,
-    len: usize,
-    u: Vector3<f64>,
-    e1: Vector3<f64>,
-    e2: Vector3<f64>,
-}
-
-/// The cells' boundaries of one frame.
-#[derive(Debug, Clone, Default)]
-struct Cells {
-    cells: Vec<Cell>,
-    pieces: Vec<Piece>,
-}
-
 /// Reusable buffers and counters of the contour masses.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct ContourScratch {
-    poly: Vec<([f64; 2], usize)>,
-    next: Vec<([f64; 2], usize)>,
     cells: Cells,
     vertices: Vec<Option<(Vector3<f64>, At)>>,
     near: Vec<bool>,
@@ -127,16 +99,6 @@ pub(crate) struct ContourScratch {
     pub(crate) evaluations: usize,
     /// The Delaunay triangulation of the marker directions (kept across frames).
     geometry: CellGeometry,
-}
-
-/// What a piece of a cell's boundary is: an edge shared with a marker (or the chart's
-/// initial square, [`NONE`]), or an arc of the cut-off circle.
-#[derive(Debug, Clone, Copy)]
-enum Edge {
-    Shared(usize),
-    Cap,
-    /// The whole cut-off circle (a cell the disk is inside of).
-    Circle,
 }
 
 /// One Gaussian of the model-angle plane, whitened: `z1 = (θ − μθ)/σθ`,
@@ -394,35 +356,6 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     norm([a[0] - b[0], a[1] - b[1]])
 }
 
-/// Clips the convex polygon `poly` (vertices with the neighbour of the edge that starts at
-/// each) by the half-plane `n·x ≤ b`, whose line is an edge shared with marker `j`.
-fn clip(
-    poly: &mut Vec<([f64; 2], usize)>,
-    next: &mut Vec<([f64; 2], usize)>,
-    n: [f64; 2],
-    b: f64,
-    j: usize,
-) {
-    next.clear();
-    let m = poly.len();
-    for k in 0..m {
-        let (v, tag) = poly[k];
-        let (w, _) = poly[(k + 1) % m];
-        let (fv, fw) = (dot(n, v) - b, dot(n, w) - b);
-        let at = |t: f64| [v[0] + t * (w[0] - v[0]), v[1] + t * (w[1] - v[1])];
-        match (fv <= 0.0, fw <= 0.0) {
-            (true, true) => next.push((v, tag)),
-            (true, false) => {
-                next.push((v, tag));
-                next.push((at(fv / (fv - fw)), j));
-            }
-            (false, true) => next.push((at(fv / (fv - fw)), tag)),
-            (false, false) => {}
-        }
-    }
-    std::mem::swap(poly, next);
-}
-
 impl ContourScratch {
     /// Counts a frame's outcome of [`masses`]: whether the contours gave its masses; if not,
     /// `out` is cleared for the columns.
@@ -511,15 +444,7 @@ pub(super) fn masses(
         mean.dot(u) >= near_cos && model_mean.dot(&to_model(*u).normalize()) >= model_cos
     }));
     s.geometry.update(units);
-    build_cells(
-        units,
-        c,
-        &s.near,
-        &s.geometry,
-        &mut s.cells,
-        &mut s.poly,
-        &mut s.next,
-    )?;
+    s.cells.build(units, c, &s.near, &s.geometry)?;
     // Each cell is integrated in the branch of θ around its marker's (nearest μθ): its
     // boundary then never crosses the branch's seam unless it winds around a pole.
     // Two cells share an edge's integral only if their branches agree: the same branch of
@@ -670,125 +595,6 @@ pub(super) fn masses(
     out[elsewhere] = (1.0 - total).max(0.0);
     let sum: f64 = out.iter().sum();
     out.iter_mut().for_each(|v| *v /= sum);
-    Ok(())
-}
-
-/// The boundaries of the `near` markers' cells for unit directions `units` and cut-off `c`
-/// into `cells` (the others empty): in the gnomonic chart at each marker (basis `e1, e2`,
-/// `e1 × e2 = u`) the square of half-width 1.5 tan c clipped by the half-planes of its
-/// Delaunay neighbours within 2c (its Voronoi cell is their intersection), then
-/// cut by the disk of radius tan c into a cycle of pieces (counter-clockwise): the polygon's
-/// edges inside the disk and the cut-off arcs from where it leaves the disk to where it
-/// enters again, or the whole circle when the polygon holds the disk.
-fn build_cells(
-    units: &[Vector3<f64>],
-    c: f64,
-    near: &[bool],
-    geometry: &CellGeometry,
-    cells: &mut Cells,
-    poly: &mut Vec<([f64; 2], usize)>,
-    next: &mut Vec<([f64; 2], usize)>,
-) -> Result<(), Fallback> {
-    let (cos_2c, tan_c) = ((2.0 * c).cos(), c.tan());
-    cells.cells.clear();
-    cells.pieces.clear();
-    for (i, u) in units.iter().enumerate() {
-        if !near[i] {
-            cells.cells.push(Cell {
-                first: 0,
-                len: 0,
-                u: *u,
-                e1: *u,
-                e2: *u,
-            });
-            continue;
-        }
-        let helper = if u.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = u.cross(&helper).normalize();
-        let e2 = u.cross(&e1);
-        let big = 1.5 * tan_c;
-        poly.clear();
-        poly.extend([
-            ([-big, -big], NONE),
-            ([big, -big], NONE),
-            ([big, big], NONE),
-            ([-big, big], NONE),
-        ]);
-        for &j in geometry.neighbours(i) {
-            let v = &units[j];
-            let cij = u.dot(v);
-            if cij <= cos_2c {
-                continue;
-            }
-            if 1.0 - cij < 1e-12 {
-                return Err(Fallback::Unsupported);
-            }
-            // (u + x1 e1 + x2 e2)·(u − v) ≥ 0.
-            clip(poly, next, [e1.dot(v), e2.dot(v)], 1.0 - cij, j);
-        }
-        let first = cells.pieces.len();
-        let cap = |from: [f64; 2]| Piece {
-            edge: Edge::Cap,
-            x: from,
-        };
-        let m = poly.len();
-        let (mut exit, mut first_entry): (Option<[f64; 2]>, bool) = (None, false);
-        for e in 0..m {
-            let (a, j) = poly[e];
-            let (b, _) = poly[(e + 1) % m];
-            let dv = [b[0] - a[0], b[1] - a[1]];
-            let (qa, qb, qc) = (dot(dv, dv), dot(a, dv), dot(a, a) - tan_c * tan_c);
-            let disc = qb * qb - qa * qc;
-            if qa <= 0.0 || disc <= 0.0 {
-                continue;
-            }
-            let root = disc.sqrt();
-            let (l0, l1) = (((-qb - root) / qa).max(0.0), ((-qb + root) / qa).min(1.0));
-            if l0 >= l1 {
-                continue;
-            }
-            let at = |t: f64| [a[0] + t * dv[0], a[1] + t * dv[1]];
-            if l0 > 0.0 {
-                match exit.take() {
-                    Some(from) => cells.pieces.push(cap(from)),
-                    None if !first_entry => first_entry = true,
-                    None => return Err(Fallback::Topology),
-                }
-            } else if exit.is_some() {
-                return Err(Fallback::Topology);
-            }
-            cells.pieces.push(Piece {
-                edge: Edge::Shared(j),
-                x: at(l0),
-            });
-            if l1 < 1.0 {
-                exit = Some(at(l1));
-            }
-        }
-        // The arc from the last exit ends where the first edge inside the disk starts.
-        match (exit, first_entry) {
-            (Some(from), true) => cells.pieces.push(cap(from)),
-            (None, false) => {}
-            _ => return Err(Fallback::Topology),
-        }
-        if cells.pieces.len() == first && poly.iter().all(|(x, _)| dot(*x, *x) > tan_c * tan_c) {
-            cells.pieces.push(Piece {
-                edge: Edge::Circle,
-                x: [tan_c, 0.0],
-            });
-        }
-        cells.cells.push(Cell {
-            first,
-            len: cells.pieces.len() - first,
-            u: *u,
-            e1,
-            e2,
-        });
-    }
     Ok(())
 }
 
