@@ -46,6 +46,7 @@ mod column;
 mod columns;
 mod contour;
 mod converged;
+mod flux;
 mod kinks;
 mod quadrature;
 

@@ -82,7 +82,7 @@ fn pairwise_column<K: Kernel>(
 /// Estrin's scheme), and 2^k from the exponent bits. Accuracy: a few ulp (tested against
 /// `f64::exp`).
 #[inline(always)]
-pub(crate) fn exp_neg(u: f64) -> f64 {
+pub fn exp_neg(u: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     // fdlibm's split of ln 2: LN2_HI has 11 trailing zero bits, so k·LN2_HI is exact.
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
@@ -201,8 +201,10 @@ impl<'a> Cols<'a> {
 /// an `#[inline(always)]` closure inlines into pulp's target-feature function. (pulp's own
 /// closure path calls `FnOnce::call_once`, a shim that is not inlined, so the kernels' loops
 /// ran as baseline SSE2 code.) The arithmetic is the same either way: no FMA contraction.
+/// Public for the loops of other crates over struct-of-arrays data (the zone masses' boundary
+/// points); `f` must be `#[inline(always)]` and loop over slices.
 #[inline(always)]
-fn vectorized<R>(f: impl FnMut() -> R) -> R {
+pub fn vectorized<R>(f: impl FnMut() -> R) -> R {
     struct Op<F>(F);
     impl<R, F: FnMut() -> R> pulp::WithSimd for Op<F> {
         type Output = R;

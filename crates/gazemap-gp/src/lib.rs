@@ -125,7 +125,7 @@ pub use faer;
 pub use fit::{EXACT_MEMORY_LIMIT_BYTES, LmlEvaluation};
 pub use kernel::{
     AnyKernel, ArdSquaredExponential, Cols, Kernel, KernelKind, Matern52, SquaredExponential,
-    to_columns,
+    exp_neg, to_columns, vectorized,
 };
 pub use linalg::JITTER_LADDER;
 pub use model::{

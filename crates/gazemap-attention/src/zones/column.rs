@@ -142,6 +142,9 @@ impl Walk<'_> {
 /// reweighted least squares to NumPy's `arctan` at 4 000 Chebyshev nodes (largest error
 /// 8.9e-10 on 200 001 points), and the octant's symmetries. About a third of std's cost; the
 /// column's φ at a zone change needs no more (a CDF argument off by 1e-9/σφ).
+///
+/// Branch-free (selects only), so that loops over it vectorize (the contours' boundary points).
+#[inline(always)]
 pub(super) fn atan2_fast(y: f64, x: f64) -> f64 {
     const C: [f64; 10] = [
         9.999_999_805_614_915e-1,
@@ -156,23 +159,21 @@ pub(super) fn atan2_fast(y: f64, x: f64) -> f64 {
         -1.509_302_602_937_787e-3,
     ];
     let (ax, ay) = (x.abs(), y.abs());
-    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
-    if hi == 0.0 {
-        return 0.0;
-    }
-    let a = lo / hi;
+    let steep = ay > ax;
+    let (lo, hi) = (ax.min(ay), ax.max(ay));
+    let a = if hi == 0.0 { 0.0 } else { lo / hi };
     let s = a * a;
     let mut p = C[9];
     for c in C[..9].iter().rev() {
         p = p * s + c;
     }
-    let mut r = a * p;
-    if ay > ax {
-        r = std::f64::consts::FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = PI - r;
-    }
+    let r = a * p;
+    let r = if steep {
+        std::f64::consts::FRAC_PI_2 - r
+    } else {
+        r
+    };
+    let r = if x < 0.0 { PI - r } else { r };
     if y < 0.0 { -r } else { r }
 }
 

@@ -53,6 +53,7 @@ use nalgebra::{Rotation3, Vector3};
 
 use super::cells::{Cells, Edge, NONE};
 use super::column::{atan2_fast, sin_cos_near};
+use super::flux::{PLANES, Plane, Planes, Points};
 use super::kinks::CellGeometry;
 use super::{AngleGaussian, ZoneSet, to_camera};
 
@@ -88,9 +89,15 @@ pub(super) enum Fallback {
 #[derive(Debug, Clone, Default)]
 pub(crate) struct ContourScratch {
     cells: Cells,
-    vertices: Vec<Option<(Vector3<f64>, At)>>,
     near: Vec<bool>,
     branches: Vec<(f64, [f64; PLANES])>,
+    points: Points,
+    curves: Vec<Curve>,
+    parts: Vec<Part>,
+    middles: Vec<Middle>,
+    leaves: Vec<Leaf>,
+    /// Shared edges counted for two zones: their end points and the other marker.
+    checks: Vec<(usize, usize, usize)>,
     /// Frames whose masses the contours gave.
     pub(crate) frames: usize,
     /// Frames handed to the columns, by [`Fallback`].
@@ -101,33 +108,68 @@ pub(crate) struct ContourScratch {
     geometry: CellGeometry,
 }
 
-/// One Gaussian of the model-angle plane, whitened: `z1 = (θ − μθ)/σθ`,
-/// `z2 = k((φ − μφ)/σφ − ρ z1)`, `k = 1/√(1 − ρ²)`.
+/// A curve of model-space directions (not unit) with its derivative: a great-circle edge as
+/// the straight segment of the gnomonic chart, `d(t) = p + t·q` (the chart's points are
+/// directions up to scale, and the map to model space is linear), or a cut-off arc
+/// `d(s) = c + cos s·a + sin s·b`.
 #[derive(Debug, Clone, Copy)]
-struct Plane {
-    mu: (f64, f64),
-    inv_sd: (f64, f64),
-    rho: f64,
-    k: f64,
+enum Curve {
+    Line {
+        p: Vector3<f64>,
+        q: Vector3<f64>,
+    },
+    Arc {
+        c: Vector3<f64>,
+        a: Vector3<f64>,
+        b: Vector3<f64>,
+    },
 }
 
-/// Most Gaussians integrated at once: the prediction and its reflections across both poles.
-const PLANES: usize = 3;
-
-/// The Gaussians integrated over the cells (the prediction, and its reflections across the
-/// model poles where they carry mass) and the branch of θ of the cell being integrated:
-/// `(centre − π, centre + π]`.
-struct Whitening {
-    planes: [Plane; PLANES],
-    n: usize,
-    centre: f64,
+impl Curve {
+    /// The direction and its derivative at the parameter `s`.
+    fn at(&self, s: f64) -> ([f64; 3], [f64; 3]) {
+        match self {
+            Curve::Line { p, q } => ((p + q * s).into(), (*q).into()),
+            Curve::Arc { c, a, b } => {
+                let (sn, cs) = sin_cos_small(s);
+                ((c + a * cs + b * sn).into(), (b * cs - a * sn).into())
+            }
+        }
+    }
 }
 
-/// A curve of model-space directions (not unit): `d(s) = c + cos s·a + sin s·b`.
-struct Curve {
-    c: Vector3<f64>,
-    a: Vector3<f64>,
-    b: Vector3<f64>,
+/// No zone (a part counted for its owner only).
+const NO_ZONE: usize = usize::MAX;
+
+/// A part of a boundary curve to integrate: its curve (an index of
+/// [`ContourScratch::curves`]) and parameter range, its end points (indices of
+/// [`ContourScratch::points`], evaluated), the cell whose branch of θ it is integrated in,
+/// the zones it counts for (+ `owner`, − `other`) and its depth of bisection.
+#[derive(Debug, Clone, Copy)]
+struct Part {
+    curve: usize,
+    s: (f64, f64),
+    ends: (usize, usize),
+    cell: usize,
+    owner: usize,
+    other: usize,
+    depth: u32,
+}
+
+/// A part whose middle point `m` is being evaluated.
+#[derive(Debug, Clone, Copy)]
+struct Middle {
+    part: Part,
+    m: usize,
+}
+
+/// A part taking five-point Lobatto, its middle `m` and its points `±√(3/7)` (`left`,
+/// `left + 1`) being evaluated.
+#[derive(Debug, Clone, Copy)]
+struct Leaf {
+    part: Part,
+    m: usize,
+    left: usize,
 }
 
 /// The map of camera directions to model-space directions (not unit): the inverse of the
@@ -148,27 +190,6 @@ impl ModelMap {
     }
 }
 
-/// A whitened point (one per Gaussian) with what its slope along a curve needs: θ in the
-/// cell's branch, the model direction and the slopes' denominators.
-#[derive(Debug, Clone, Copy)]
-struct At {
-    z: [[f64; 2]; PLANES],
-    theta: f64,
-    d: Vector3<f64>,
-    /// `|d_xz|²`, `1/|d_xz|²` and `1/(|d_xz| |d|²)` (the slopes' denominators).
-    xz2: f64,
-    inv_xz2: f64,
-    inv_phi: f64,
-}
-
-/// A point of a curve: where it is (in each Gaussian's whitened plane), and the integrand
-/// there (summed over the Gaussians).
-#[derive(Debug, Clone, Copy)]
-struct Node {
-    z: [[f64; 2]; PLANES],
-    flux: f64,
-}
-
 /// `a + 2πk` nearest to `centre`.
 fn wrap_near(a: f64, centre: f64) -> f64 {
     // round(k) by a truncating cast (no libm call).
@@ -176,141 +197,126 @@ fn wrap_near(a: f64, centre: f64) -> f64 {
     a - TAU * ((k + 0.5f64.copysign(k)) as i64 as f64)
 }
 
-impl Whitening {
-    /// Integrates the next cell in the branch of θ around `centre`.
-    /// `means`: each Gaussian's μθ in that branch, as the cells' sharing of edges was decided
-    /// with (computed once: re-wrapping a mean exactly π from the centre could pick the other
-    /// copy).
-    fn set_centre(&mut self, (centre, means): (f64, [f64; PLANES])) {
-        self.centre = centre;
-        for (p, mean) in self.planes[..self.n].iter_mut().zip(means) {
-            p.mu.0 = mean;
-        }
+/// Adds a part's `∫ (1 − e^{−|z|²/2}) dα` to its zones.
+fn count(out: &mut [f64], part: &Part, value: f64) {
+    out[part.owner] += value;
+    if part.other != NO_ZONE {
+        out[part.other] -= value;
     }
+}
 
-    /// The whitened points of the model direction `d` (not unit).
-    fn point(&self, d: Vector3<f64>) -> At {
-        let xz2 = d.x * d.x + d.z * d.z;
-        let xz = xz2.sqrt();
-        let mut theta = atan2_fast(-d.x, -d.z);
-        if theta - self.centre > PI {
-            theta -= TAU;
-        } else if theta - self.centre <= -PI {
-            theta += TAU;
-        }
-        let phi = atan2_fast(d.y, xz);
-        let mut z = [[0.0; 2]; PLANES];
-        for (z, p) in z.iter_mut().zip(&self.planes[..self.n]) {
-            let z1 = (theta - p.mu.0) * p.inv_sd.0;
-            *z = [z1, p.k * ((phi - p.mu.1) * p.inv_sd.1 - p.rho * z1)];
-        }
-        // One division for both slopes' denominators.
-        let r2 = xz2 + d.y * d.y;
-        let inv = 1.0 / (xz2 * xz * r2);
-        At {
-            z,
-            theta,
-            d,
-            xz2,
-            inv_xz2: inv * xz * r2,
-            inv_phi: inv * xz2,
-        }
-    }
+/// Whether a part stays farther than [`FAR`] from every Gaussian's mean by its ends alone (a
+/// chord of an arc of at most a quarter turn: the arc bulges by at most a quarter of its chord).
+fn far_by_ends(pts: &Points, n: usize, (i0, i1): (usize, usize)) -> bool {
+    (0..n).all(|p| {
+        let r = &pts.planes[p].r;
+        r[i0].min(r[i1]) - 0.75 * dist(pts.z(p, i0), pts.z(p, i1)) > FAR
+    })
+}
 
-    /// The integrand at `at` along the model-direction derivative `dd`.
-    fn node(&self, at: &At, dd: Vector3<f64>) -> Node {
-        let d = &at.d;
-        // dθ = (d_z d'_x − d_x d'_z)/|d_xz|², dφ = (|d_xz|² d'_y − d_y (d_xz·d'_xz))/(|d_xz| |d|²).
-        let t1 = (d.z * dd.x - d.x * dd.z) * at.inv_xz2;
-        let p1 = (at.xz2 * dd.y - d.y * (d.x * dd.x + d.z * dd.z)) * at.inv_phi;
-        let mut total = 0.0;
-        for (z, p) in at.z.iter().zip(&self.planes[..self.n]) {
-            let dz1 = t1 * p.inv_sd.0;
-            total += flux(*z, [dz1, p.k * (p1 * p.inv_sd.1 - p.rho * dz1)]);
-        }
-        Node {
-            z: at.z,
-            flux: total,
-        }
-    }
+/// A far part's `∫ (1 − e^{−|z|²/2}) dα`: the angle Δα it subtends, less `e^{−r²/2} Δα`
+/// by the trapezoid rule on its ends, or Simpson's with its middle `m`.
+fn far_part(pts: &Points, n: usize, (i0, i1): (usize, usize), m: Option<usize>) -> f64 {
+    (0..n)
+        .map(|p| {
+            let (z0, z1) = (pts.z(p, i0), pts.z(p, i1));
+            let tail = &pts.planes[p].tail;
+            let angle = atan2_fast(cross(z0, z1), dot(z0, z1));
+            let ends = tail[i0] + tail[i1];
+            let mean = match m {
+                Some(m) => (ends + 4.0 * tail[m]) / 6.0,
+                None => 0.5 * ends,
+            };
+            angle * (1.0 - mean)
+        })
+        .sum()
+}
 
-    /// The node of curve `k` at the parameter whose (cos, sin) is `(cs, sn)`.
-    fn at(&self, k: &Curve, (cs, sn): (f64, f64)) -> Node {
-        let at = self.point(k.c + k.a * cs + k.b * sn);
-        self.node(&at, k.b * cs - k.a * sn)
-    }
-
-    /// A far part's `∫ (1 − e^{−|z|²/2}) dα`: the angle Δα it subtends, less `e^{−r²/2} Δα`
-    /// by the trapezoid rule on its ends, or Simpson's with its middle `nm`.
-    fn far_part(&self, n0: &Node, n1: &Node, nm: Option<&Node>) -> f64 {
-        let tail = |z: [f64; 2]| (-0.5 * dot(z, z)).exp();
-        (0..self.n)
-            .map(|p| {
-                let (z0, z1) = (n0.z[p], n1.z[p]);
-                let angle = atan2_fast(cross(z0, z1), dot(z0, z1));
-                let ends = tail(z0) + tail(z1);
-                let mean = match nm {
-                    Some(m) => (ends + 4.0 * tail(m.z[p])) / 6.0,
-                    None => 0.5 * ends,
-                };
-                angle * (1.0 - mean)
-            })
-            .sum()
-    }
-
-    /// `∫ (1 − e^{−|z|²/2}) dα` along `k` from `s0` to `s1` (nodes `n0`, `n1` there),
-    /// bisected while a part is longer than [`LEAF`]; `None` where the bisection does not end.
-    fn integral(
-        &self,
-        k: &Curve,
-        (s0, s1): (f64, f64),
-        (n0, n1): (Node, Node),
-        depth: u32,
-        evaluations: &mut usize,
-    ) -> Option<f64> {
-        // A part whose ends are far apart less than from the mean (a chord of an arc of at
-        // most a quarter turn: the arc bulges by at most a quarter of its chord).
-        if (0..self.n).all(|p| {
-            let (z0, z1) = (n0.z[p], n1.z[p]);
-            norm(z0).min(norm(z1)) - 0.75 * dist(z0, z1) > FAR
-        }) {
-            return Some(self.far_part(&n0, &n1, None));
-        }
-        let sm = 0.5 * (s0 + s1);
-        let (sn, cs) = sin_cos_small(sm);
-        let nm = self.at(k, (cs, sn));
-        *evaluations += 1;
-        // The part's whitened length and nearest approach, the worst over the Gaussians.
-        let (mut length, mut far) = (0.0f64, true);
-        for p in 0..self.n {
-            let (z0, zm, z1) = (n0.z[p], nm.z[p], n1.z[p]);
-            let l = dist(z0, zm) + dist(zm, z1);
-            length = length.max(l);
-            far &= norm(z0).min(norm(zm)).min(norm(z1)) - 0.5 * l > FAR;
-        }
-        if far {
-            // Δα: the part subtends less than π (it stays farther than its length).
-            return Some(self.far_part(&n0, &n1, Some(&nm)));
-        }
-        if length > LEAF {
-            if depth >= MAX_DEPTH {
-                return None;
+/// Integrates the parts of `s.parts` (their ends evaluated) into `out`, breadth first: each
+/// round evaluates, in one batch, the middles of the parts not far by their ends and the
+/// Lobatto points of the parts found short enough; a part longer than [`LEAF`] is bisected into
+/// the next round. `Err` where a bisection does not end or a value is not finite.
+fn integrate(s: &mut ContourScratch, g: &Planes, out: &mut [f64]) -> Result<(), Fallback> {
+    let ContourScratch {
+        points: pts,
+        curves,
+        parts,
+        middles,
+        leaves,
+        branches,
+        ..
+    } = s;
+    let n = g.n;
+    loop {
+        for part in parts.drain(..) {
+            if far_by_ends(pts, n, part.ends) {
+                count(out, &part, far_part(pts, n, part.ends, None));
+                continue;
             }
-            let left = self.integral(k, (s0, sm), (n0, nm), depth + 1, evaluations)?;
-            let right = self.integral(k, (sm, s1), (nm, n1), depth + 1, evaluations)?;
-            return Some(left + right);
+            let (d, dd) = curves[part.curve].at(0.5 * (part.s.0 + part.s.1));
+            let m = pts.push(d, dd, branches[part.cell]);
+            middles.push(Middle { part, m });
         }
-        // Five-point Lobatto: the ends, the middle and ±√(3/7) of the half-width.
-        let h = 0.5 * (s1 - s0);
-        let (sx, cx) = sin_cos_small(LOBATTO_X * h);
-        let left = self.at(k, (cs * cx + sn * sx, sn * cx - cs * sx));
-        let right = self.at(k, (cs * cx - sn * sx, sn * cx + cs * sx));
-        *evaluations += 2;
-        let v = h
-            * (LOBATTO_W[0] * (n0.flux + n1.flux)
-                + LOBATTO_W[1] * (left.flux + right.flux)
-                + LOBATTO_W[2] * nm.flux);
-        v.is_finite().then_some(v)
+        if middles.is_empty() && leaves.is_empty() {
+            return Ok(());
+        }
+        pts.evaluate(g);
+        for Leaf { part, m, left } in leaves.drain(..) {
+            let f = &pts.flux;
+            let h = 0.5 * (part.s.1 - part.s.0);
+            let v = h
+                * (LOBATTO_W[0] * (f[part.ends.0] + f[part.ends.1])
+                    + LOBATTO_W[1] * (f[left] + f[left + 1])
+                    + LOBATTO_W[2] * f[m]);
+            if !v.is_finite() {
+                return Err(Fallback::Bisection);
+            }
+            count(out, &part, v);
+        }
+        for Middle { part, m } in middles.drain(..) {
+            // The part's whitened length and nearest approach, the worst over the Gaussians.
+            let (i0, i1) = part.ends;
+            let (mut length, mut far) = (0.0f64, true);
+            for p in 0..n {
+                let (z0, zm, z1) = (pts.z(p, i0), pts.z(p, m), pts.z(p, i1));
+                let r = &pts.planes[p].r;
+                let l = dist(z0, zm) + dist(zm, z1);
+                length = length.max(l);
+                far &= r[i0].min(r[m]).min(r[i1]) - 0.5 * l > FAR;
+            }
+            if far {
+                // Δα: the part subtends less than π (it stays farther than its length).
+                count(out, &part, far_part(pts, n, part.ends, Some(m)));
+            } else if length > LEAF {
+                if part.depth >= MAX_DEPTH {
+                    return Err(Fallback::Bisection);
+                }
+                let sm = 0.5 * (part.s.0 + part.s.1);
+                let depth = part.depth + 1;
+                parts.push(Part {
+                    s: (part.s.0, sm),
+                    ends: (i0, m),
+                    depth,
+                    ..part
+                });
+                parts.push(Part {
+                    s: (sm, part.s.1),
+                    ends: (m, i1),
+                    depth,
+                    ..part
+                });
+            } else {
+                // Five-point Lobatto: the ends, the middle and ±√(3/7) of the half-width.
+                let sm = 0.5 * (part.s.0 + part.s.1);
+                let x = LOBATTO_X * 0.5 * (part.s.1 - part.s.0);
+                let (k, branch) = (&curves[part.curve], branches[part.cell]);
+                let (d, dd) = k.at(sm - x);
+                let left = pts.push(d, dd, branch);
+                let (d, dd) = k.at(sm + x);
+                pts.push(d, dd, branch);
+                leaves.push(Leaf { part, m, left });
+            }
+        }
     }
 }
 
@@ -325,19 +331,6 @@ fn sin_cos_small(x: f64) -> (f64, f64) {
     } else {
         x.sin_cos()
     }
-}
-
-/// The integrand `g(|z|²) (z × z')`, `g(t) = (1 − e^{−t/2}) / t` (its series near 0).
-fn flux(z: [f64; 2], dz: [f64; 2]) -> f64 {
-    let t = z[0] * z[0] + z[1] * z[1];
-    let g = if t < 1e-4 {
-        0.5 - t / 8.0 + t * t / 48.0
-    } else if t < 0.5 {
-        -(-0.5 * t).exp_m1() / t
-    } else {
-        (1.0 - (-0.5 * t).exp()) / t
-    };
-    g * cross(z, dz)
 }
 
 fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -415,10 +408,9 @@ pub(super) fn masses(
         rho,
         k: 1.0 / (1.0 - rho * rho).sqrt(),
     };
-    let mut w = Whitening {
+    let mut w = Planes {
         planes: [plane((d.theta, d.phi), g.rho); PLANES],
         n: 1,
-        centre: d.theta,
     };
     for pole in [-0.5 * PI, 0.5 * PI] {
         if (pole - d.phi).abs() < 4.5 * d.sd_phi {
@@ -462,121 +454,113 @@ pub(super) fn masses(
 
     out.iter_mut().for_each(|v| *v = 0.0);
     let zone_of = &zones.marker_zone;
-    let mut evaluations = 0;
+    s.points.clear();
+    s.curves.clear();
+    s.parts.clear();
+    s.checks.clear();
     for (i, cell) in s.cells.cells.iter().enumerate() {
         if !s.near[i] {
             continue;
         }
-        w.set_centre(s.branches[i]);
+        let branch = s.branches[i];
         let pieces = &s.cells.pieces[cell.first..cell.first + cell.len];
-        // Each vertex's camera direction and whitened point once (a piece's end is the next
-        // one's start).
         let n = pieces.len();
-        s.vertices.clear();
-        s.vertices.resize(n, None);
-        let on_sphere = |x: [f64; 2]| (cell.u + cell.e1 * x[0] + cell.e2 * x[1]).normalize();
-        let cap = Curve {
-            c: to_model(cell.u * cos_c),
-            a: to_model(cell.e1 * sin_c),
-            b: to_model(cell.e2 * sin_c),
-        };
+        // The chart's point x is the direction u + x1·e1 + x2·e2 (not unit): in model space
+        // mu + x1·me1 + x2·me2.
+        let (mu, me1, me2) = (to_model(cell.u), to_model(cell.e1), to_model(cell.e2));
+        let owner = zone_of[i];
         for (p, piece) in pieces.iter().enumerate() {
-            let owner = zone_of[i];
             // An edge shared with a built cell of the same branches is integrated once: by
             // the lower marker, for both zones (never within one zone). Otherwise (marker j's
             // cell not built, or integrated in another branch of θ) each cell integrates it
             // for itself.
-            let (bi, branches) = (s.branches[i], &s.branches);
+            let branches = &s.branches;
             let shared = |j: usize| {
-                s.near[j] && branches[j].1 == bi.1 && (branches[j].0 - bi.0).abs() < 0.5 * PI
+                s.near[j]
+                    && branches[j].1 == branch.1
+                    && (branches[j].0 - branch.0).abs() < 0.5 * PI
             };
             let other = match piece.edge {
                 Edge::Shared(j) if j == NONE || (shared(j) && (zone_of[j] == owner || j < i)) => {
                     continue;
                 }
-                Edge::Shared(j) => shared(j).then_some(zone_of[j]),
-                Edge::Cap | Edge::Circle => None,
+                Edge::Shared(j) if shared(j) => zone_of[j],
+                Edge::Shared(_) | Edge::Cap | Edge::Circle => NO_ZONE,
             };
-            let q = (p + 1) % n;
-            for v in [p, q] {
-                if s.vertices[v].is_none() {
-                    let at = on_sphere(pieces[v].x);
-                    s.vertices[v] = Some((at, w.point(to_model(at))));
-                    evaluations += 1;
-                }
-            }
-            let ((p0, v0), (p1, v1)) = (s.vertices[p].unwrap(), s.vertices[q].unwrap());
-            // An edge counted for marker j's zone too must be in j's branch of θ as well.
-            if let (Edge::Shared(j), Some(_)) = (piece.edge, other)
-                && [v0.theta, v1.theta]
-                    .iter()
-                    .any(|t| (t - s.branches[j].0).abs() >= PI)
-            {
-                return Err(Fallback::Topology);
-            }
-            let value = match piece.edge {
-                Edge::Shared(_) => {
-                    // The great-circle arc cos s·p0 + sin s·dir, s ∈ [0, Ω].
-                    let along = p1 - p0 * p0.dot(&p1);
-                    let (sin_o, cos_o) = (along.norm(), p0.dot(&p1));
-                    let Some(dir) = along.try_normalize(1e-15) else {
-                        continue;
+            let (x0, x1) = (piece.x, pieces[(p + 1) % n].x);
+            let part = |curve, s, ends| Part {
+                curve,
+                s,
+                ends,
+                cell: i,
+                owner,
+                other,
+                depth: 0,
+            };
+            let mut add = |curve: Curve, span: f64, start: Option<usize>| {
+                let i0 = start.unwrap_or_else(|| {
+                    let (d, dd) = curve.at(0.0);
+                    s.points.push(d, dd, branch)
+                });
+                let (d, dd) = curve.at(span);
+                let i1 = s.points.push(d, dd, branch);
+                s.curves.push(curve);
+                s.parts
+                    .push(part(s.curves.len() - 1, (0.0, span), (i0, i1)));
+                (i0, i1)
+            };
+            match piece.edge {
+                Edge::Shared(j) => {
+                    // The chart's segment from x0 to x1.
+                    let line = Curve::Line {
+                        p: mu + me1 * x0[0] + me2 * x0[1],
+                        q: me1 * (x1[0] - x0[0]) + me2 * (x1[1] - x0[1]),
                     };
-                    let k = Curve {
-                        c: Vector3::zeros(),
-                        a: to_model(p0),
-                        b: to_model(dir),
-                    };
-                    let ends = (w.node(&v0, k.b), w.node(&v1, k.b * cos_o - k.a * sin_o));
-                    let omega = atan2_fast(sin_o, cos_o);
-                    w.integral(&k, (0.0, omega), ends, 0, &mut evaluations)
+                    let (i0, i1) = add(line, 1.0, None);
+                    // An edge counted for marker j's zone too must be in j's branch of θ.
+                    if other != NO_ZONE {
+                        s.checks.push((i0, i1, j));
+                    }
                 }
                 Edge::Cap | Edge::Circle => {
                     // The cut-off circle cos c·u + sin c (cos s·e1 + sin s·e2), in parts of at
                     // most a radian, each parameterized from its start.
-                    let (x0, x1) = (piece.x, pieces[q].x);
                     let span = match piece.edge {
                         Edge::Circle => TAU,
                         _ => atan2_fast(cross(x0, x1), dot(x0, x1)).rem_euclid(TAU),
                     };
-                    let parts = span.ceil().max(1.0) as usize;
-                    let step = span / parts as f64;
+                    let count = span.ceil().max(1.0) as usize;
+                    let step = span / count as f64;
                     let (sin_step, cos_step) = sin_cos_small(step);
                     let mut dir = (x0[0] / tan_c, x0[1] / tan_c);
-                    let mut start = w.node(&v0, cap.b * dir.0 - cap.a * dir.1);
-                    let mut total = Some(0.0);
-                    for part in 0..parts {
-                        let k = Curve {
-                            c: cap.c,
-                            a: cap.a * dir.0 + cap.b * dir.1,
-                            b: cap.b * dir.0 - cap.a * dir.1,
+                    let mut start = None;
+                    for _ in 0..count {
+                        let arc = Curve::Arc {
+                            c: mu * cos_c,
+                            a: (me1 * dir.0 + me2 * dir.1) * sin_c,
+                            b: (me2 * dir.0 - me1 * dir.1) * sin_c,
                         };
-                        let end = if part + 1 == parts {
-                            w.node(&v1, k.b * cos_step - k.a * sin_step)
-                        } else {
-                            evaluations += 1;
-                            w.at(&k, (cos_step, sin_step))
-                        };
-                        total = total
-                            .zip(w.integral(&k, (0.0, step), (start, end), 0, &mut evaluations))
-                            .map(|(t, v)| t + v);
-                        start = end;
+                        start = Some(add(arc, step, start).1);
                         dir = (
                             dir.0 * cos_step - dir.1 * sin_step,
                             dir.1 * cos_step + dir.0 * sin_step,
                         );
                     }
-                    total
                 }
-            }
-            .ok_or(Fallback::Bisection)?;
-            out[owner] += value;
-            if let Some(o) = other {
-                out[o] -= value;
             }
         }
     }
-    s.evaluations += evaluations;
+    s.points.evaluate(&w);
+    let theta = &s.points.theta;
+    if s.checks.iter().any(|&(i0, i1, j)| {
+        [theta[i0], theta[i1]]
+            .iter()
+            .any(|t| (t - s.branches[j].0).abs() >= PI)
+    }) {
+        return Err(Fallback::Topology);
+    }
+    integrate(s, &w, out)?;
+    s.evaluations += s.points.len();
     let mut total = 0.0;
     for (z, v) in out.iter_mut().enumerate() {
         if z == elsewhere {
