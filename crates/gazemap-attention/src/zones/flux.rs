@@ -132,11 +132,11 @@ impl Points {
             &mut self.phi_slope,
             &mut self.flux,
         ] {
-            v.resize(to, 0.0);
+            grow(v, to);
         }
         for p in &mut self.planes[..g.n] {
             for v in [&mut p.mu_theta, &mut p.z1, &mut p.z2, &mut p.r, &mut p.tail] {
-                v.resize(to, 0.0);
+                grow(v, to);
             }
         }
         for (i, input) in self.inputs.iter().enumerate().take(to).skip(from) {
@@ -222,6 +222,13 @@ impl Points {
     /// Point `i`'s whitened coordinates in Gaussian `p`.
     pub(super) fn z(&self, p: usize, i: usize) -> [f64; 2] {
         [self.planes[p].z1[i], self.planes[p].z2[i]]
+    }
+}
+
+/// Makes `v` at least `len` long (never shorter: the columns are reused across frames).
+fn grow(v: &mut Vec<f64>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
     }
 }
 
