@@ -139,14 +139,21 @@ impl Points {
                 grow(v, to);
             }
         }
-        for (i, input) in self.inputs.iter().enumerate().take(to).skip(from) {
-            for k in 0..3 {
-                self.d[k][i] = input.d[k];
-                self.dd[k][i] = input.dd[k];
+        // The new inputs into columns (slices of one length: no bounds checks).
+        let inputs = &self.inputs[from..to];
+        for k in 0..3 {
+            let (d, dd) = (&mut self.d[k][from..to], &mut self.dd[k][from..to]);
+            for ((d, dd), input) in d.iter_mut().zip(dd.iter_mut()).zip(inputs) {
+                *d = input.d[k];
+                *dd = input.dd[k];
             }
-            self.centre[i] = input.centre;
-            for (p, m) in self.planes[..g.n].iter_mut().zip(input.means) {
-                p.mu_theta[i] = m;
+        }
+        for (c, input) in self.centre[from..to].iter_mut().zip(inputs) {
+            *c = input.centre;
+        }
+        for (p, values) in self.planes[..g.n].iter_mut().enumerate() {
+            for (m, input) in values.mu_theta[from..to].iter_mut().zip(inputs) {
+                *m = input.means[p];
             }
         }
         let this = &mut *self;
