@@ -14,9 +14,12 @@
 //! gnomonic chart at the marker's direction `u` (basis `e1, e2`, `e1 × e2 = u`) the half-spaces
 //! of its Delaunay neighbours within 2c (module `kinks`' triangulation, kept across frames) are
 //! half-planes and the cut-off is the disk of radius tan c: the cell is a convex polygon cut
-//! by a disk (built per frame by module `cells`), so its boundary is a cycle of great-circle arcs (an edge shared with marker j)
-//! and cut-off arcs, counter-clockwise about `u`. Each is a curve `d(s) = C + cos s·A + sin s·B`
-//! that stays one under the linear map to model space (the frame's map of angles); then
+//! by a disk (built per frame by module `cells`), so its boundary is a cycle of great-circle
+//! arcs (an edge shared with marker j) and cut-off arcs, counter-clockwise about `u`. A
+//! great-circle arc is the chart's straight segment, `d(t) = p + t·q` for t ∈ [0, 1] (the
+//! chart's points are directions up to scale); a cut-off arc is `d(s) = C + cos s·A + sin s·B`.
+//! Both keep their form under the linear map to model space (the frame's map of angles), and
+//! the integrand needs directions only up to scale (module `flux`):
 //! `θ = atan2(−d_x, −d_z)`, `φ = atan2(d_y, |d_xz|)` with their derivatives in closed form. The
 //! chart and the maps preserve orientation, so a zone's mass is the sum of its cells' contour
 //! integrals: an edge between two cells of one zone is not integrated, an edge between zones
@@ -29,13 +32,17 @@
 //! `(μθ + π, ∓π − μφ)`, correlation −ρ) over the cell's chart, integrated with the prediction
 //! when the mean is within 4.5 σφ of a pole (the mass left beyond is below 3.4e-6).
 //!
-//! **The quadrature.** Each curve is bisected (in s) while the whitened length of a part,
-//! estimated by the chord through its middle, exceeds [`LEAF`]; a part takes five-point
-//! Gauss–Lobatto (its ends are the neighbours', its middle the length estimate's: two new
-//! points). A part that stays farther than [`FAR`] from the mean (its ends, or its ends and
-//! middle) takes the angle Δα it subtends times one minus the mean of `e^{−r²/2}` (trapezoid on
-//! its ends, Simpson with its middle; the term is below 1.1e-2 there). Against the columns
-//! converged to 1e-9 on the study's frames the largest error is 4e-5 (docs/attention.md).
+//! **The quadrature.** Each curve is bisected (in its parameter) while the whitened length of
+//! a part, estimated by the chord through its middle, exceeds [`LEAF`]; a part takes five-point
+//! Gauss–Lobatto (its ends, its middle the length estimate's, and two new points). A part that
+//! stays farther than [`FAR`] from the mean (its ends, or its ends and middle) takes the angle
+//! Δα it subtends times one minus the mean of `e^{−r²/2}` (trapezoid on its ends, Simpson with
+//! its middle; the term is below 1.1e-2 there). The parts are integrated breadth first: all
+//! parts' ends are evaluated in one batch, then each round evaluates in one batch the middles of
+//! the parts not far by their ends and the Lobatto points of those found short enough, by the
+//! vectorized kernel of module `flux` (a cut-off arc's parts share their ends; an edge's ends
+//! are evaluated per piece, with its own derivative). Against the columns converged to 1e-9 on
+//! the study's frames the largest error is 5.2e-5 (docs/attention.md).
 //!
 //! **Where it does not apply** (the caller falls back to the columns, counted by reason): no
 //! "elsewhere" zone, markers closer than 1e-6 rad, a cut-off of 60° or more, σθ above 40° (the
