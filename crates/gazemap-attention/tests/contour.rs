@@ -593,18 +593,17 @@ fn cut_off_cases(strict: bool) -> Vec<(f64, usize, usize)> {
 fn the_contours_agree_at_other_cut_offs() {
     // The default zones of the study's car with cut-offs of 10° (cells that do not touch:
     // "elsewhere" between them), 30° and 45° (caps far out; cells reaching near the model
-    // pole in the Eq. 1 frames): every case the contours gave is within 1e-3 of the converged
+    // pole in the Eq. 1 frames, some holding it): every case the contours gave is within 1e-3 of the converged
     // columns. The cases handed to the columns are checked too in `other_cut_offs`.
     let counts = cut_off_cases(false);
-    // The contours give nearly all cases at 10°; at 30° and 45° most boundaries near the
-    // model pole end the bisection (the "seam" fallback), so only some.
-    let (_, at_10, cases) = counts[0];
-    assert!(
-        at_10 * 5 >= cases * 4,
-        "10°: the contours gave {at_10} of {cases}"
-    );
-    for &(cutoff, contours, _) in &counts[1..] {
-        assert!(contours >= 1, "{cutoff}°: the contours gave no case");
+    // The contours give nearly all cases at every cut-off: at 30° and 45° the gear lever's cell
+    // holds the model pole in the Eq. 1 frames, and is closed through the pole's line (before
+    // session 12 most of those cases fell back to the columns).
+    for &(cutoff, contours, cases) in &counts {
+        assert!(
+            contours * 5 >= cases * 4,
+            "{cutoff}°: the contours gave {contours} of {cases}"
+        );
     }
 }
 

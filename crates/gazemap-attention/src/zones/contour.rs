@@ -32,6 +32,15 @@
 //! `(μθ + π, ∓π − μφ)`, correlation −ρ) over the cell's chart, integrated with the prediction
 //! when the mean is within 4.5 σφ of a pole (the mass left beyond is below 3.4e-6).
 //!
+//! **Around a pole.** A cell that holds a model pole (the nearest marker to the pole's
+//! direction, within the cut-off) winds around it: in its branch of θ its boundary crosses the
+//! seam θ = centre ± π once. That part is split at the crossing (closed form along an edge's
+//! line, bisection along an arc; a gap of 1e-9 of the part either side), and the cell's region
+//! of the plane is closed by three straight segments of (θ, φ): from the crossing's first side
+//! to the pole's line φ = ∓π/2, along it to the other side, and up to the crossing again
+//! (straight in every whitened plane; five-point Lobatto on pieces of whitened length 1). Such
+//! a cell shares no edge's integral with its neighbours (each integrates its own side).
+//!
 //! **The quadrature.** Each curve is bisected (in its parameter) while the whitened length of
 //! a part, estimated by the chord through its middle, exceeds [`LEAF`]; a part takes five-point
 //! Gauss–Lobatto (its ends, its middle the length estimate's, and two new points). A part that
@@ -46,8 +55,9 @@
 //!
 //! **Where it does not apply** (the caller falls back to the columns, counted by reason): no
 //! "elsewhere" zone, markers closer than 1e-6 rad, a cut-off of 60° or more, σθ above 40° (the
-//! mass past θ = μθ ± π would be lost), a boundary whose bisection does not end (a cell that
-//! winds around a model pole or crosses its branch's seam), a cell's boundary that is not a
+//! mass past θ = μθ ± π would be lost), a boundary whose bisection does not end, a cell that
+//! crosses its branch's seam without holding a pole or holding one and crossing it other than
+//! once, a cell's boundary that is not a
 //! proper cycle, a shared edge outside the other cell's branch, and any zone out of
 //! [−1e-6, 1 + 1e-6]. A cell certainly farther than [`SKIP`] from the mean (its marker's angle
 //! less the cut-off, over the σ and the map's Lipschitz constant, in the camera frame and in
@@ -86,7 +96,8 @@ pub(super) enum Fallback {
     Unsupported,
     /// A spread beyond θ = μθ ± π (σθ over 40°).
     Wide,
-    /// A boundary's bisection did not end (it crosses the chart's seam or pole).
+    /// A boundary's bisection did not end, or it crosses its branch's seam where no pole
+    /// explains it.
     Bisection,
     /// A cell's boundary with the disk was not a proper cycle, or a zone's mass out of range.
     Topology,
@@ -97,12 +108,18 @@ pub(super) enum Fallback {
 pub(crate) struct ContourScratch {
     cells: Cells,
     near: Vec<bool>,
-    branches: Vec<(f64, [f64; PLANES])>,
+    branches: Vec<Branch>,
     points: Points,
     curves: Vec<Curve>,
     parts: Vec<Part>,
     middles: Vec<Middle>,
     leaves: Vec<Leaf>,
+    /// Per cell: the φ of the model pole it holds (±π/2), if any.
+    poles: Vec<Option<f64>>,
+    /// Parts split at their branch's seam, their ends to evaluate.
+    split: Vec<Part>,
+    /// Each seam crossing: the cell, the point before it and the point after it.
+    crossings: Vec<(usize, usize, usize)>,
     /// Shared edges counted for two zones: their end points and the other marker.
     checks: Vec<(usize, usize, usize)>,
     /// Frames whose masses the contours gave.
@@ -144,6 +161,71 @@ impl Curve {
         }
     }
 }
+
+impl Curve {
+    /// The parameter in `(s0, s1)` where the curve crosses the half-plane of directions of
+    /// θ = `seam` (`d_x cos θ − d_z sin θ = 0` on the side `(−d_x, −d_z) ∥ (sin θ, cos θ)`),
+    /// if it does there once.
+    fn seam_crossing(&self, seam: f64, (s0, s1): (f64, f64)) -> Option<f64> {
+        let (sn, cs) = seam.sin_cos();
+        let h = |s: f64| {
+            let (d, _) = self.at(s);
+            d[0] * cs - d[2] * sn
+        };
+        let (h0, h1) = (h(s0), h(s1));
+        if h0 * h1 >= 0.0 {
+            return None;
+        }
+        let t = match self {
+            // h is linear along a line.
+            Curve::Line { .. } => s0 + (s1 - s0) * h0 / (h0 - h1),
+            Curve::Arc { .. } => {
+                let (mut lo, mut hi) = (s0, s1);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if h(mid) * h0 > 0.0 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                0.5 * (lo + hi)
+            }
+        };
+        let (d, _) = self.at(t);
+        (t > s0 && t < s1 && -d[0] * sn - d[2] * cs > 0.0).then_some(t)
+    }
+}
+
+/// The `∫ (1 − e^{−|z|²/2}) dα` of the straight segment from `za` to `zb` of a whitened plane:
+/// five-point Lobatto on pieces of whitened length at most 1 (the closure of a cell around a
+/// pole, on few frames: scalar).
+fn segment(za: [f64; 2], zb: [f64; 2]) -> f64 {
+    let dz = [zb[0] - za[0], zb[1] - za[1]];
+    let pieces = norm(dz).ceil().max(1.0) as usize;
+    let h = 0.5 / pieces as f64;
+    let at = |tau: f64| {
+        let z = [za[0] + tau * dz[0], za[1] + tau * dz[1]];
+        let t = dot(z, z);
+        let g = if t < 1e-2 {
+            0.5 - t * (1.0 / 8.0 - t * (1.0 / 48.0 - t * (1.0 / 384.0 - t * (1.0 / 3840.0))))
+        } else {
+            (1.0 - gazemap_gp::exp_neg(0.5 * t)) / t
+        };
+        g * cross(z, dz)
+    };
+    (0..pieces)
+        .map(|k| {
+            let m = (2 * k + 1) as f64 * h;
+            h * (LOBATTO_W[0] * (at(m - h) + at(m + h))
+                + LOBATTO_W[1] * (at(m - LOBATTO_X * h) + at(m + LOBATTO_X * h))
+                + LOBATTO_W[2] * at(m))
+        })
+        .sum()
+}
+
+/// A cell's branch of θ: its centre, and each Gaussian's μθ in it.
+type Branch = (f64, [f64; PLANES]);
 
 /// No zone (a part counted for its owner only).
 const NO_ZONE: usize = usize::MAX;
@@ -243,7 +325,12 @@ fn far_part(pts: &Points, n: usize, (i0, i1): (usize, usize), m: Option<usize>) 
 /// round evaluates, in one batch, the middles of the parts not far by their ends and the
 /// Lobatto points of the parts found short enough; a part longer than [`LEAF`] is bisected into
 /// the next round. `Err` where a bisection does not end or a value is not finite.
-fn integrate(s: &mut ContourScratch, g: &Planes, out: &mut [f64]) -> Result<(), Fallback> {
+fn integrate(
+    s: &mut ContourScratch,
+    g: &Planes,
+    zone_of: &[usize],
+    out: &mut [f64],
+) -> Result<(), Fallback> {
     let ContourScratch {
         points: pts,
         curves,
@@ -251,11 +338,43 @@ fn integrate(s: &mut ContourScratch, g: &Planes, out: &mut [f64]) -> Result<(), 
         middles,
         leaves,
         branches,
+        poles,
+        split,
+        crossings,
         ..
     } = s;
     let n = g.n;
+    crossings.clear();
     loop {
         for part in parts.drain(..) {
+            let (i0, i1) = part.ends;
+            if (pts.theta[i1] - pts.theta[i0]).abs() > PI {
+                // The part crosses its branch's seam: only a cell around a pole's boundary
+                // does, and it is split there (closed through the pole below).
+                let seam = branches[part.cell].0 + PI;
+                let t = poles[part.cell]
+                    .and_then(|_| curves[part.curve].seam_crossing(seam, part.s))
+                    .ok_or(Fallback::Bisection)?;
+                let gap = 1e-9 * (part.s.1 - part.s.0);
+                let k = &curves[part.curve];
+                let branch = branches[part.cell];
+                let (d, dd) = k.at(t - gap);
+                let before = pts.push(d, dd, branch);
+                let (d, dd) = k.at(t + gap);
+                let after = pts.push(d, dd, branch);
+                crossings.push((part.cell, before, after));
+                split.push(Part {
+                    s: (part.s.0, t - gap),
+                    ends: (i0, before),
+                    ..part
+                });
+                split.push(Part {
+                    s: (t + gap, part.s.1),
+                    ends: (after, i1),
+                    ..part
+                });
+                continue;
+            }
             if far_by_ends(pts, n, part.ends) {
                 count(out, &part, far_part(pts, n, part.ends, None));
                 continue;
@@ -264,10 +383,11 @@ fn integrate(s: &mut ContourScratch, g: &Planes, out: &mut [f64]) -> Result<(), 
             let m = pts.push(d, dd, branches[part.cell]);
             middles.push(Middle { part, m });
         }
-        if middles.is_empty() && leaves.is_empty() {
-            return Ok(());
+        if middles.is_empty() && leaves.is_empty() && split.is_empty() {
+            return closures(pts, g, (branches, poles, zone_of), crossings, out);
         }
         pts.evaluate(g);
+        parts.append(split);
         for Leaf { part, m, left } in leaves.drain(..) {
             let f = &pts.flux;
             let h = 0.5 * (part.s.1 - part.s.0);
@@ -325,6 +445,49 @@ fn integrate(s: &mut ContourScratch, g: &Planes, out: &mut [f64]) -> Result<(), 
             }
         }
     }
+}
+
+/// The closures of the cells around a pole into `out`: each such cell's boundary crosses its
+/// branch's seam once (else `Err`), and its region of the plane is closed from the crossing's
+/// far side down to the pole's line, along it, and up to the near side (straight segments in
+/// (θ, φ), so in every whitened plane).
+fn closures(
+    pts: &Points,
+    g: &Planes,
+    (branches, poles, zone_of): (&[Branch], &[Option<f64>], &[usize]),
+    crossings: &[(usize, usize, usize)],
+    out: &mut [f64],
+) -> Result<(), Fallback> {
+    for (cell, pole) in poles.iter().enumerate() {
+        let Some(pole) = *pole else { continue };
+        let mut on_cell = crossings.iter().filter(|c| c.0 == cell);
+        let (Some(&(_, before, after)), None) = (on_cell.next(), on_cell.next()) else {
+            return Err(Fallback::Bisection);
+        };
+        let (ta, tb) = (pts.theta[before], pts.theta[after]);
+        let path = [
+            (ta, pts.phi[before]),
+            (ta, pole),
+            (tb, pole),
+            (tb, pts.phi[after]),
+        ];
+        let mut total = 0.0;
+        for (p, mean) in g.planes[..g.n].iter().zip(branches[cell].1) {
+            let whiten = |(t, f): (f64, f64)| {
+                let a = (t - mean) * p.inv_sd.0;
+                [a, p.k * ((f - p.mu.1) * p.inv_sd.1 - p.rho * a)]
+            };
+            total += path
+                .windows(2)
+                .map(|w| segment(whiten(w[0]), whiten(w[1])))
+                .sum::<f64>();
+        }
+        if !total.is_finite() {
+            return Err(Fallback::Bisection);
+        }
+        out[zone_of[cell]] += total;
+    }
+    Ok(())
 }
 
 /// `(sin x, cos x)` for the curves' parameters (within 2 rad): the Taylor polynomials of
@@ -459,6 +622,23 @@ pub(super) fn masses(
         (centre, means)
     }));
 
+    // The cells that hold a model pole (their boundary winds around it: closed through the
+    // pole's line in the plane, module docs), and, for the shared edges, whether a cell does.
+    s.poles.clear();
+    s.poles.resize(units.len(), None);
+    for pole in [-0.5 * PI, 0.5 * PI] {
+        let at = to_camera(frame, 0.0, pole.sin(), 0.0).normalize();
+        let nearest = units
+            .iter()
+            .enumerate()
+            .max_by(|a, b| at.dot(a.1).total_cmp(&at.dot(b.1)));
+        if let Some((i, u)) = nearest
+            && at.dot(u) >= cos_c
+            && s.near[i]
+        {
+            s.poles[i] = Some(pole);
+        }
+    }
     out.iter_mut().for_each(|v| *v = 0.0);
     let zone_of = &zones.marker_zone;
     s.points.clear();
@@ -486,6 +666,8 @@ pub(super) fn masses(
                 s.near[j]
                     && branches[j].1 == branch.1
                     && (branches[j].0 - branch.0).abs() < 0.5 * PI
+                    && s.poles[i].is_none()
+                    && s.poles[j].is_none()
             };
             let other = match piece.edge {
                 Edge::Shared(j) if j == NONE || (shared(j) && (zone_of[j] == owner || j < i)) => {
@@ -566,7 +748,7 @@ pub(super) fn masses(
     }) {
         return Err(Fallback::Topology);
     }
-    integrate(s, &w, out)?;
+    integrate(s, &w, zone_of, out)?;
     s.evaluations += s.points.len();
     let mut total = 0.0;
     for (z, v) in out.iter_mut().enumerate() {

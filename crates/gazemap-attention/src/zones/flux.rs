@@ -72,7 +72,8 @@ pub(super) struct Points {
     centre: Vec<f64>,
     /// θ in the branch (output).
     pub(super) theta: Vec<f64>,
-    phi: Vec<f64>,
+    /// φ (output).
+    pub(super) phi: Vec<f64>,
     theta_slope: Vec<f64>,
     phi_slope: Vec<f64>,
     pub(super) planes: [PlaneValues; PLANES],
