@@ -242,6 +242,31 @@ fn main() {
         "against the converged masses ({count} frames): largest error {largest:.2e}, mean {:.1e}, {over} frames above 1e-3",
         sum / count.max(1) as f64
     );
+    // The same on the frames (of every 7th) with a cell around a model pole.
+    let (mut largest, mut count, mut contours) = (0.0f64, 0usize, 0usize);
+    for f in predicted.iter().step_by(7) {
+        if let Outcome::Predicted(p) = &f.outcome {
+            let head = Point3::from(p.pose.position_m);
+            let g = gazemap_attention::AngleGaussian::of_prediction(p);
+            let (poles, (frames, _, _)) = (work.contour_pole_frames(), work.contour_counters());
+            zones.masses_of(&g, &p.target_frame, &head, &mut work, &mut fast);
+            if work.contour_pole_frames() == poles {
+                continue;
+            }
+            contours += work.contour_counters().0 - frames;
+            zones.masses_converged_of(&g, &p.target_frame, &head, &mut work, &mut slow);
+            let e = fast
+                .iter()
+                .zip(&slow)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            largest = largest.max(e);
+            count += 1;
+        }
+    }
+    println!(
+        "with a cell around a model pole ({count} of every 7th frame, {contours} by the contours): largest error {largest:.2e} against the converged masses"
+    );
     if std::env::var_os("MASSES_ONLY").is_some() {
         return;
     }

@@ -117,6 +117,12 @@ impl MassWorkspace {
         )
     }
 
+    /// Frames the contours began with a cell around a model pole (closed through the pole's
+    /// line; the contours may still have handed the frame to the columns).
+    pub fn contour_pole_frames(&self) -> usize {
+        self.contour.pole_frames
+    }
+
     /// The benchmark's counters, since the workspace was made: columns evaluated, frames whose
     /// kinks were found again (a new head position or frame map), and breaks of the θ
     /// quadrature (pieces' ends).

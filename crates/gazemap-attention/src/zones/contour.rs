@@ -128,6 +128,8 @@ pub(crate) struct ContourScratch {
     pub(crate) fallbacks: [usize; 4],
     /// Points of the boundaries evaluated.
     pub(crate) evaluations: usize,
+    /// Frames with a cell around a model pole (closed through the pole's line).
+    pub(crate) pole_frames: usize,
     /// The Delaunay triangulation of the marker directions (kept across frames).
     geometry: CellGeometry,
 }
@@ -639,6 +641,7 @@ pub(super) fn masses(
             s.poles[i] = Some(pole);
         }
     }
+    s.pole_frames += usize::from(s.poles.iter().any(Option::is_some));
     out.iter_mut().for_each(|v| *v = 0.0);
     let zone_of = &zones.marker_zone;
     s.points.clear();
