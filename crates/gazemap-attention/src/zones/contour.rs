@@ -721,12 +721,12 @@ pub(super) fn masses(
                         Edge::Circle => TAU,
                         _ => atan2_fast(cross(x0, x1), dot(x0, x1)).rem_euclid(TAU),
                     };
-                    let count = span.ceil().max(1.0) as usize;
-                    let step = span / count as f64;
+                    let arcs = span.ceil().max(1.0) as usize;
+                    let step = span / arcs as f64;
                     let (sin_step, cos_step) = sin_cos_small(step);
                     let mut dir = (x0[0] / tan_c, x0[1] / tan_c);
                     let mut start = None;
-                    for _ in 0..count {
+                    for _ in 0..arcs {
                         let arc = Curve::Arc {
                             c: mu * cos_c,
                             a: (me1 * dir.0 + me2 * dir.1) * sin_c,
