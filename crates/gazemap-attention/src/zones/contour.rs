@@ -776,7 +776,66 @@ pub(super) fn masses(
 
 #[cfg(test)]
 mod tests {
+    use super::super::columns::normal_cdf;
     use super::*;
+
+    /// The straight segments' integrals around rectangles of the whitened plane against the
+    /// rectangles' standard normal mass (`(Φ(x1) − Φ(x0))(Φ(y1) − Φ(y0))`, pinned from
+    /// Python's `math.erf`, the C library's, with `Φ(x) = (1 + erf(x/√2))/2`), with and without
+    /// the origin inside, long sides included.
+    #[test]
+    fn segments_around_a_rectangle_give_its_mass() {
+        for ([x0, x1, y0, y1], mass) in [
+            ([-1.3, 1.3, -1.3, 1.3], 0.650_279_396_921_594_8),
+            ([-0.2, 2.5, -3.0, 0.4], 0.374_815_898_816_055_65),
+            ([1.0, 2.0, -0.5, 0.7], 0.061_089_190_475_406_14),
+            ([-9.0, 7.0, 0.1, 0.3], 0.078_083_584_911_823_64),
+            ([-40.0, 40.0, -2.0, -1.0], 0.135_905_121_983_277_87),
+        ] {
+            let corners = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]];
+            let total: f64 = corners.windows(2).map(|w| segment(w[0], w[1])).sum();
+            // Five-point Lobatto on pieces of whitened length ≤ 1: about 1e-10 here.
+            assert!(
+                (total / TAU - mass).abs() < 1e-9,
+                "[{x0}, {x1}] × [{y0}, {y1}]: {} vs {mass}",
+                total / TAU
+            );
+        }
+    }
+
+    /// A line's and an arc's crossing of a seam half-plane, against the direction's θ there.
+    #[test]
+    fn the_seam_crossing_is_where_theta_is_the_seams() {
+        // The seam θ = ±π is the half-plane d_x = 0, d_z > 0.
+        let line = Curve::Line {
+            p: Vector3::new(0.3, -0.9, 0.5),
+            q: Vector3::new(-0.6, 0.1, 0.2),
+        };
+        let arc = Curve::Arc {
+            c: Vector3::new(0.0, -0.9, 0.0),
+            a: Vector3::new(0.35, 0.0, 0.0),
+            b: Vector3::new(0.0, 0.05, 0.35),
+        };
+        for (curve, range) in [(line, (0.0, 1.0)), (arc, (0.0, 3.0))] {
+            // θ = atan2(−d_x, −d_z) at the ends straddles the seam θ = π (±π).
+            let theta = |s: f64| {
+                let (d, _) = curve.at(s);
+                (-d[0]).atan2(-d[2])
+            };
+            let t = curve.seam_crossing(PI, range).expect("a crossing");
+            let (before, after) = (theta(t - 1e-6), theta(t + 1e-6));
+            assert!(
+                before.abs() > 3.0 && after.abs() > 3.0 && before * after < 0.0,
+                "θ {before} and {after} about {t}"
+            );
+            // The plane d_x = 0 there is the half-plane of θ = ±π, not θ = 0's.
+            assert_eq!(curve.seam_crossing(0.0, range), None);
+            // Two crossings of the plane in the range (the arc's turn): none is taken.
+            if let Curve::Arc { .. } = curve {
+                assert_eq!(curve.seam_crossing(PI, (0.0, 6.0)), None);
+            }
+        }
+    }
 
     #[test]
     fn the_small_sin_cos_matches_std() {
