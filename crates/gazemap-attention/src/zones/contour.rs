@@ -776,7 +776,6 @@ pub(super) fn masses(
 
 #[cfg(test)]
 mod tests {
-    use super::super::columns::normal_cdf;
     use super::*;
 
     /// The straight segments' integrals around rectangles of the whitened plane against the
