@@ -376,12 +376,13 @@ pub fn predict(args: &PredictArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-/// A predicted frame's record with the zone filtering's "attention" object added (the
-/// record's keys unchanged, "attention" last).
+/// Appends a predicted frame's record with the zone filtering's "attention" object added (the
+/// record's keys unchanged, "attention" last), and a newline, to `line`.
 fn with_attention(
     a: &mut gazemap_attention::RunningAttention<'_>,
     f: &PredictedFrame,
-) -> anyhow::Result<String> {
+    line: &mut Vec<u8>,
+) -> anyhow::Result<()> {
     let prediction = match &f.outcome {
         Outcome::Predicted(p) => Some(gazemap_attention::Prediction {
             gaussian: gazemap_attention::AngleGaussian::of_prediction(p),
@@ -391,13 +392,16 @@ fn with_attention(
         _ => None,
     };
     let r = a.push(&f.driver, f.phase, f.frame, f.time_s, prediction)?;
-    let record = f.to_json();
-    let head = record.strip_suffix('}').expect("a record is a JSON object");
-    let sep = if head.ends_with('{') { "" } else { "," };
-    Ok(format!(
-        "{head}{sep}\"attention\":{}}}",
-        r.to_json(a.zones())
-    ))
+    f.write_json(line);
+    let close = line.pop();
+    debug_assert_eq!(close, Some(b'}'), "a record is a JSON object");
+    if line.last() != Some(&b'{') {
+        line.push(b',');
+    }
+    line.extend_from_slice(b"\"attention\":");
+    r.write_json(line);
+    line.extend_from_slice(b"}\n");
+    Ok(())
 }
 
 /// Predicts the frames of `frames` (a file, or `-` for standard input) into the file `out`
@@ -465,15 +469,22 @@ fn predict_stream(
             )?),
             _ => None,
         };
+        // One record's line (reused: no allocation per record).
+        let mut line = Vec::new();
         let mut emit = |out: &mut dyn Write, frames: Vec<PredictedFrame>| -> anyhow::Result<()> {
             if frames.is_empty() {
                 return Ok(());
             }
             for f in &frames {
+                line.clear();
                 match attention.as_mut() {
-                    None => writeln!(out, "{}", f.to_json())?,
-                    Some(a) => writeln!(out, "{}", with_attention(a, f)?)?,
+                    None => {
+                        f.write_json(&mut line);
+                        line.push(b'\n');
+                    }
+                    Some(a) => with_attention(a, f, &mut line)?,
                 }
+                out.write_all(&line)?;
                 if let Outcome::NoStatistics { reason } = &f.outcome {
                     *unpredicted.entry(reason.clone()).or_default() += 1;
                 }

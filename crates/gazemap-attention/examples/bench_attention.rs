@@ -300,6 +300,7 @@ fn main() {
 
     // `gazemap predict --markers`: zone masses, filter, buffer and the "attention" object.
     let mut running = RunningAttention::new(&zones, &hmm, params.events).unwrap();
+    let mut line = Vec::new();
     let ((), wall, cpu) = timed(|| {
         for f in &predicted[..take] {
             let prediction = match &f.outcome {
@@ -313,7 +314,9 @@ fn main() {
             let r = running
                 .push(&f.driver, f.phase, f.frame, f.time_s, prediction)
                 .unwrap();
-            std::hint::black_box(r.to_json(&zones).to_string());
+            line.clear();
+            r.write_json(&mut line);
+            std::hint::black_box(&line);
         }
     });
     println!(

@@ -14,7 +14,8 @@
 
 use gazemap_formats::Phase;
 use gazemap_geometry::{GazeAngles, HeadPose};
-use serde_json::{Map, Value, json};
+use serde::ser::{Serialize, SerializeMap, Serializer};
+use serde_json::Value;
 
 use crate::StudyError;
 use crate::model::TargetFrame;
@@ -100,64 +101,115 @@ pub struct PredictedFrame {
 impl PredictedFrame {
     /// The JSON Lines record of `gazemap predict` (one line, no newline): schema, driver, phase,
     /// frame, time_s, missing; for a prediction, the angles in degrees, the region, the solid
-    /// angle and the driver-camera direction; without statistics, `error`.
+    /// angle and the driver-camera direction; without statistics, `error`. The keys are in
+    /// sorted order (as a `serde_json` object writes them).
     pub fn to_json(&self) -> String {
-        let mut o = Map::new();
-        o.insert("schema".into(), PREDICTION_SCHEMA.into());
-        o.insert("driver".into(), self.driver.clone().into());
-        o.insert("phase".into(), self.phase.as_str().into());
-        o.insert("frame".into(), self.frame.into());
-        o.insert("time_s".into(), self.time_s.into());
-        o.insert(
-            "missing".into(),
-            matches!(self.outcome, Outcome::Missing).into(),
-        );
-        o.insert("calibrating".into(), self.calibrating.into());
-        match &self.outcome {
-            Outcome::Missing => {}
-            Outcome::NoStatistics { reason } => {
-                o.insert("error".into(), reason.clone().into());
-            }
-            Outcome::Predicted(p) => {
-                let deg = f64::to_degrees;
-                let (d, r) = (&p.distribution, &p.region);
-                o.insert("space".into(), self.space.into());
-                o.insert("theta_deg".into(), deg(d.theta).into());
-                o.insert("phi_deg".into(), deg(d.phi).into());
-                o.insert("sigma_theta_deg".into(), deg(d.sd_theta).into());
-                o.insert("sigma_phi_deg".into(), deg(d.sd_phi).into());
-                let mut region = json!({
-                    "kind": r.kind.as_str(),
-                    "level": r.level,
-                    "semi_axes_deg": [deg(r.half_theta), deg(r.half_phi)],
-                });
-                if let Some(c) = &p.calibrated {
-                    let d2 = deg(1.0).powi(2);
-                    let cov = c.covariance;
-                    region["shear"] = r.shear.into();
-                    region["calibrated"] = json!({
-                        "zone": c.zone,
-                        "covariance_deg2": [cov[0] * d2, cov[1] * d2, cov[2] * d2],
-                        "threshold": c.threshold,
-                        "density_scale": c.density_scale,
-                    });
-                }
-                o.insert("region".into(), region);
-                o.insert("solid_angle_sr".into(), p.solid_angle_sr.into());
-                o.insert(
-                    "sphere_share".into(),
-                    ConfidenceRegion::sphere_share(p.solid_angle_sr).into(),
-                );
-                o.insert(
-                    "gaze_camera".into(),
-                    json!({
-                        "theta_deg": deg(p.gaze_camera.theta),
-                        "phi_deg": deg(p.gaze_camera.phi),
-                    }),
-                );
-            }
+        let mut out = Vec::with_capacity(640);
+        self.write_json(&mut out);
+        String::from_utf8(out).expect("serde_json writes UTF-8")
+    }
+
+    /// Appends [`PredictedFrame::to_json`]'s text to `out` (written straight from the frame,
+    /// no JSON value built: `gazemap predict` reuses one buffer for every record).
+    pub fn write_json(&self, out: &mut Vec<u8>) {
+        serde_json::to_writer(out, &Record(self)).expect("writing JSON into memory cannot fail");
+    }
+}
+
+/// The record of a frame, its keys sorted (the order of the `serde_json` object the record
+/// was once built as: a test checks the text against that object's).
+struct Record<'a>(&'a PredictedFrame);
+
+impl Serialize for Record<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let f = self.0;
+        let deg = f64::to_degrees;
+        let p = match &f.outcome {
+            Outcome::Predicted(p) => Some(&**p),
+            _ => None,
+        };
+        let mut m = s.serialize_map(None)?;
+        m.serialize_entry("calibrating", &f.calibrating)?;
+        m.serialize_entry("driver", &f.driver)?;
+        if let Outcome::NoStatistics { reason } = &f.outcome {
+            m.serialize_entry("error", reason)?;
         }
-        Value::Object(o).to_string()
+        m.serialize_entry("frame", &f.frame)?;
+        if let Some(p) = p {
+            m.serialize_entry("gaze_camera", &GazeCamera(&p.gaze_camera))?;
+        }
+        m.serialize_entry("missing", &matches!(f.outcome, Outcome::Missing))?;
+        m.serialize_entry("phase", f.phase.as_str())?;
+        if let Some(p) = p {
+            m.serialize_entry("phi_deg", &deg(p.distribution.phi))?;
+            m.serialize_entry("region", &Region(p))?;
+        }
+        m.serialize_entry("schema", PREDICTION_SCHEMA)?;
+        if let Some(p) = p {
+            let d = &p.distribution;
+            m.serialize_entry("sigma_phi_deg", &deg(d.sd_phi))?;
+            m.serialize_entry("sigma_theta_deg", &deg(d.sd_theta))?;
+            m.serialize_entry("solid_angle_sr", &p.solid_angle_sr)?;
+            m.serialize_entry("space", f.space)?;
+            m.serialize_entry(
+                "sphere_share",
+                &ConfidenceRegion::sphere_share(p.solid_angle_sr),
+            )?;
+            m.serialize_entry("theta_deg", &deg(d.theta))?;
+        }
+        m.serialize_entry("time_s", &f.time_s)?;
+        m.end()
+    }
+}
+
+/// The record's `gaze_camera` object (degrees).
+struct GazeCamera<'a>(&'a GazeAngles);
+
+impl Serialize for GazeCamera<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(2))?;
+        m.serialize_entry("phi_deg", &self.0.phi.to_degrees())?;
+        m.serialize_entry("theta_deg", &self.0.theta.to_degrees())?;
+        m.end()
+    }
+}
+
+/// The record's `region` object: kind, level, semi-axes (degrees); with a calibrated model
+/// also the shear and `calibrated`.
+struct Region<'a>(&'a FramePrediction);
+
+impl Serialize for Region<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let (r, c) = (&self.0.region, &self.0.calibrated);
+        let deg = f64::to_degrees;
+        let mut m = s.serialize_map(None)?;
+        if let Some(c) = c {
+            m.serialize_entry("calibrated", &Calibrated(c))?;
+        }
+        m.serialize_entry("kind", r.kind.as_str())?;
+        m.serialize_entry("level", &r.level)?;
+        m.serialize_entry("semi_axes_deg", &[deg(r.half_theta), deg(r.half_phi)])?;
+        if c.is_some() {
+            m.serialize_entry("shear", &r.shear)?;
+        }
+        m.end()
+    }
+}
+
+/// The region's `calibrated` object (the covariance in degrees²).
+struct Calibrated<'a>(&'a CalibratedPrediction);
+
+impl Serialize for Calibrated<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let c = self.0;
+        let d2 = 1f64.to_degrees().powi(2);
+        let cov = c.covariance;
+        let mut m = s.serialize_map(Some(4))?;
+        m.serialize_entry("covariance_deg2", &[cov[0] * d2, cov[1] * d2, cov[2] * d2])?;
+        m.serialize_entry("density_scale", &c.density_scale)?;
+        m.serialize_entry("threshold", &c.threshold)?;
+        m.serialize_entry("zone", &c.zone)?;
+        m.end()
     }
 }
 
@@ -321,6 +373,68 @@ pub fn parse_prediction_line(text: &str, line: usize) -> Result<PredictionRecord
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::{Map, json};
+
+    /// The record as the former writer built it (a `serde_json` object, then its text): the
+    /// reference of [`PredictedFrame::write_json`].
+    fn reference_json(f: &PredictedFrame) -> String {
+        let mut o = Map::new();
+        o.insert("schema".into(), PREDICTION_SCHEMA.into());
+        o.insert("driver".into(), f.driver.clone().into());
+        o.insert("phase".into(), f.phase.as_str().into());
+        o.insert("frame".into(), f.frame.into());
+        o.insert("time_s".into(), f.time_s.into());
+        o.insert(
+            "missing".into(),
+            matches!(f.outcome, Outcome::Missing).into(),
+        );
+        o.insert("calibrating".into(), f.calibrating.into());
+        match &f.outcome {
+            Outcome::Missing => {}
+            Outcome::NoStatistics { reason } => {
+                o.insert("error".into(), reason.clone().into());
+            }
+            Outcome::Predicted(p) => {
+                let deg = f64::to_degrees;
+                let (d, r) = (&p.distribution, &p.region);
+                o.insert("space".into(), f.space.into());
+                o.insert("theta_deg".into(), deg(d.theta).into());
+                o.insert("phi_deg".into(), deg(d.phi).into());
+                o.insert("sigma_theta_deg".into(), deg(d.sd_theta).into());
+                o.insert("sigma_phi_deg".into(), deg(d.sd_phi).into());
+                let mut region = json!({
+                    "kind": r.kind.as_str(),
+                    "level": r.level,
+                    "semi_axes_deg": [deg(r.half_theta), deg(r.half_phi)],
+                });
+                if let Some(c) = &p.calibrated {
+                    let d2 = deg(1.0).powi(2);
+                    let cov = c.covariance;
+                    region["shear"] = r.shear.into();
+                    region["calibrated"] = json!({
+                        "zone": c.zone,
+                        "covariance_deg2": [cov[0] * d2, cov[1] * d2, cov[2] * d2],
+                        "threshold": c.threshold,
+                        "density_scale": c.density_scale,
+                    });
+                }
+                o.insert("region".into(), region);
+                o.insert("solid_angle_sr".into(), p.solid_angle_sr.into());
+                o.insert(
+                    "sphere_share".into(),
+                    ConfidenceRegion::sphere_share(p.solid_angle_sr).into(),
+                );
+                o.insert(
+                    "gaze_camera".into(),
+                    json!({
+                        "theta_deg": deg(p.gaze_camera.theta),
+                        "phi_deg": deg(p.gaze_camera.phi),
+                    }),
+                );
+            }
+        }
+        Value::Object(o).to_string()
+    }
 
     #[test]
     fn parses_what_predict_writes() {
@@ -412,5 +526,141 @@ mod tests {
             ("d,02", Phase::Parked, 5)
         );
         assert!(r.prediction.is_none());
+    }
+
+    #[test]
+    fn write_json_is_the_former_writers_text() {
+        // Every kind of record (missing, without statistics, predicted with and without a
+        // calibrated region, the region kinds, calibrated zones of each shape), with texts to
+        // escape, numbers of every magnitude, signed zeros and non-finite values (null): the
+        // text equals the `serde_json` object's the records were built as (byte for byte).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let number = |rng: &mut rand_chacha::ChaCha8Rng| -> f64 {
+            match rng.random_range(0..12) {
+                0 => f64::NAN,
+                1 => f64::INFINITY,
+                2 => -0.0,
+                3 => 0.0,
+                4 => 1.0,
+                5 => 10f64.powi(rng.random_range(-30..30)) * rng.random_range(-1.0..1.0),
+                _ => rng.random_range(-2.0..2.0),
+            }
+        };
+        let zones = [
+            crate::conformal::Zone::LeftWindshield,
+            crate::conformal::Zone::All,
+            crate::conformal::Zone::Marker(7),
+            crate::conformal::Zone::HeadBin(3),
+        ];
+        let drivers = ["d01", "d,\"02\"", "tab\there", "ü\u{1}"];
+        let mut out = Vec::new();
+        for i in 0..600u64 {
+            let outcome = match i % 5 {
+                0 => Outcome::Missing,
+                1 => Outcome::NoStatistics {
+                    reason: format!("no \"statistics\" yet\n{i}"),
+                },
+                _ => Outcome::Predicted(Box::new(FramePrediction {
+                    input: [0.0; 6],
+                    distribution: GazeDistribution {
+                        theta: number(&mut rng),
+                        phi: number(&mut rng),
+                        sd_theta: number(&mut rng),
+                        sd_phi: number(&mut rng),
+                    },
+                    region: ConfidenceRegion {
+                        kind: if i % 2 == 0 {
+                            RegionKind::Ellipse
+                        } else {
+                            RegionKind::PerAxis
+                        },
+                        level: number(&mut rng),
+                        theta: number(&mut rng),
+                        phi: number(&mut rng),
+                        half_theta: number(&mut rng),
+                        half_phi: number(&mut rng),
+                        shear: number(&mut rng),
+                    },
+                    solid_angle_sr: number(&mut rng),
+                    gaze_camera: GazeAngles {
+                        theta: number(&mut rng),
+                        phi: number(&mut rng),
+                    },
+                    pose: HeadPose::default(),
+                    target_frame: TargetFrame::Camera,
+                    calibrated: (i % 5 == 4).then(|| CalibratedPrediction {
+                        zone: zones[(i / 5) as usize % zones.len()],
+                        covariance: [number(&mut rng), number(&mut rng), number(&mut rng)],
+                        threshold: number(&mut rng),
+                        density_scale: number(&mut rng),
+                    }),
+                })),
+            };
+            let frame = PredictedFrame {
+                driver: drivers[i as usize % drivers.len()].into(),
+                phase: if i % 3 == 0 {
+                    Phase::Parked
+                } else {
+                    Phase::Driving
+                },
+                frame: i * 1_000_003,
+                time_s: number(&mut rng),
+                outcome,
+                space: "eq1_scaled",
+                calibrating: i % 7 == 0,
+            };
+            let expected = reference_json(&frame);
+            assert_eq!(frame.to_json(), expected);
+            // Appending: the buffer keeps what it held.
+            out.clear();
+            out.extend_from_slice(b"x");
+            frame.write_json(&mut out);
+            assert_eq!(&out[1..], expected.as_bytes());
+        }
+        // One record's text, pinned (the former writer's, session 12).
+        let pinned = PredictedFrame {
+            driver: "d01".into(),
+            phase: Phase::Driving,
+            frame: 7,
+            time_s: 0.25,
+            outcome: Outcome::Predicted(Box::new(FramePrediction {
+                input: [0.0; 6],
+                distribution: GazeDistribution {
+                    theta: 0.1,
+                    phi: -0.2,
+                    sd_theta: 0.05,
+                    sd_phi: 0.07,
+                },
+                region: ConfidenceRegion {
+                    kind: RegionKind::Ellipse,
+                    level: 0.95,
+                    theta: 0.1,
+                    phi: -0.2,
+                    half_theta: 0.12,
+                    half_phi: 0.17,
+                    shear: 0.3,
+                },
+                solid_angle_sr: 0.064,
+                gaze_camera: GazeAngles {
+                    theta: 0.11,
+                    phi: -0.19,
+                },
+                pose: HeadPose::default(),
+                target_frame: TargetFrame::Camera,
+                calibrated: Some(CalibratedPrediction {
+                    zone: crate::conformal::Zone::Marker(7),
+                    covariance: [0.0025, 0.0001, 0.0049],
+                    threshold: 5.99,
+                    density_scale: 1.25,
+                }),
+            })),
+            space: "eq1_scaled",
+            calibrating: false,
+        };
+        assert_eq!(
+            pinned.to_json(),
+            r#"{"calibrating":false,"driver":"d01","frame":7,"gaze_camera":{"phi_deg":-10.886198107485642,"theta_deg":6.302535746439055},"missing":false,"phase":"driving","phi_deg":-11.459155902616466,"region":{"calibrated":{"covariance_deg2":[8.207015875029361,0.32828063500117444,16.085751115057544],"density_scale":1.25,"threshold":5.99,"zone":{"marker":7}},"kind":"ellipse","level":0.95,"semi_axes_deg":[6.875493541569878,9.740282517223996],"shear":0.3},"schema":"gazemap.prediction/1","sigma_phi_deg":4.010704565915763,"sigma_theta_deg":2.8647889756541165,"solid_angle_sr":0.064,"space":"eq1_scaled","sphere_share":0.005092958178940651,"theta_deg":5.729577951308233,"time_s":0.25}"#
+        );
     }
 }
