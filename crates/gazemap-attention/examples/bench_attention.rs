@@ -3,7 +3,8 @@
 //! events; no path sampling) in frames per second on all cores, and the cost per frame of the
 //! streaming mode (zone masses, causal filter, AttenD buffer), one frame at a time: as
 //! `gazemap attend --mode stream` ([`StreamAttention`]) and as `gazemap predict --markers`
-//! ([`RunningAttention`], with the record's "attention" object serialized). Wall and CPU time
+//! ([`RunningAttention`], with the record's "attention" object serialized; and that less the
+//! same frames' masses alone, alternating, least of 3 runs). Wall and CPU time
 //! (the process's user + system time from /proc/self/stat, Linux; other sessions may share
 //! the cores) are printed; the zone masses also by the contours' counters (frames, fallbacks
 //! to the columns by reason, boundary points), against the columns alone (alternating, least of
@@ -299,29 +300,57 @@ fn main() {
     );
 
     // `gazemap predict --markers`: zone masses, filter, buffer and the "attention" object.
-    let mut running = RunningAttention::new(&zones, &hmm, params.events).unwrap();
-    let mut line = Vec::new();
-    let ((), wall, cpu) = timed(|| {
-        for f in &predicted[..take] {
-            let prediction = match &f.outcome {
-                Outcome::Predicted(p) => Some(Prediction {
-                    gaussian: gazemap_attention::AngleGaussian::of_prediction(p),
-                    frame: &p.target_frame,
-                    head_camera: Point3::from(p.pose.position_m),
-                }),
-                _ => None,
-            };
-            let r = running
-                .push(&f.driver, f.phase, f.frame, f.time_s, prediction)
-                .unwrap();
-            line.clear();
-            r.write_json(&mut line);
-            std::hint::black_box(&line);
-        }
-    });
+    let predict_markers = || {
+        let mut running = RunningAttention::new(&zones, &hmm, params.events).unwrap();
+        let mut line = Vec::new();
+        let ((), wall, cpu) = timed(|| {
+            for f in &predicted[..take] {
+                let prediction = match &f.outcome {
+                    Outcome::Predicted(p) => Some(Prediction {
+                        gaussian: gazemap_attention::AngleGaussian::of_prediction(p),
+                        frame: &p.target_frame,
+                        head_camera: Point3::from(p.pose.position_m),
+                    }),
+                    _ => None,
+                };
+                let r = running
+                    .push(&f.driver, f.phase, f.frame, f.time_s, prediction)
+                    .unwrap();
+                line.clear();
+                r.write_json(&mut line);
+                std::hint::black_box(&line);
+            }
+        });
+        (wall, cpu)
+    };
+    let (wall, cpu) = predict_markers();
     println!(
         "predict --markers: {:.1} µs per frame wall, {:.1} µs CPU, added to the prediction ({take} frames, one thread)",
         wall * 1e6 / take as f64,
         cpu * 1e6 / take as f64
+    );
+    // What the zone masses leave of it (filter, buffer, the object's text): the same loop
+    // against the same frames' masses alone, alternating, the least of 3 CPU times each.
+    let mut best = [f64::INFINITY; 2];
+    for _ in 0..3 {
+        best[0] = best[0].min(predict_markers().1);
+        let (mut work, mut m) = (MassWorkspace::default(), vec![0.0; zones.len()]);
+        let ((), _, cpu) = timed(|| {
+            for f in &predicted[..take] {
+                if let Outcome::Predicted(p) = &f.outcome {
+                    let g = gazemap_attention::AngleGaussian::of_prediction(p);
+                    let head = Point3::from(p.pose.position_m);
+                    zones.masses_of(&g, &p.target_frame, &head, &mut work, &mut m);
+                    std::hint::black_box(&m);
+                }
+            }
+        });
+        best[1] = best[1].min(cpu);
+    }
+    println!(
+        "predict --markers outside the masses: {:.1} µs CPU per frame ({:.1} with them, {:.1} the masses alone; least of 3 alternating runs)",
+        (best[0] - best[1]) * 1e6 / take as f64,
+        best[0] * 1e6 / take as f64,
+        best[1] * 1e6 / take as f64
     );
 }

@@ -1,7 +1,9 @@
 //! Zone filtering of `gazemap predict`'s records (running mode): per driver and phase the
 //! causal HMM filter and the AttenD buffer, one predicted frame at a time, keeping no history
-//! (a live stream of any length runs in constant memory). The glances and the rating-style
-//! events need the whole causal sequence: they are `gazemap attend --mode stream`'s.
+//! (a live stream of any length runs in constant memory), and the record's `"attention"`
+//! object, written as text straight into the caller's buffer (nothing is allocated per frame).
+//! The glances and the rating-style events need the whole causal sequence: they are
+//! `gazemap attend --mode stream`'s.
 
 use std::collections::HashMap;
 
