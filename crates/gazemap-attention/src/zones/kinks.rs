@@ -51,6 +51,12 @@ impl CellGeometry {
         self.triangles.len()
     }
 
+    /// The Delaunay triangles `(i, j, k)`, `(u_j − u_i) × (u_k − u_i)` pointing outward (to
+    /// their Voronoi vertex) ([`CellGeometry::update`] must have been called).
+    pub(crate) fn triangles(&self) -> &[[usize; 3]] {
+        &self.triangles
+    }
+
     /// The Delaunay neighbours of marker `i` ([`CellGeometry::update`] must have been called):
     /// its Voronoi cell is the intersection of their half-spaces.
     pub(crate) fn neighbours(&self, i: usize) -> &[usize] {
