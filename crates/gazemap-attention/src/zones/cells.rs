@@ -14,6 +14,9 @@ use nalgebra::Vector3;
 use super::contour::Fallback;
 use super::kinks::CellGeometry;
 
+/// A line `n·x = β` of a cell's chart (the bisector with a neighbour).
+type Line = ([f64; 2], f64);
+
 /// No Voronoi neighbour (an edge of the chart's initial square).
 pub(super) const NONE: usize = usize::MAX;
 
@@ -49,12 +52,12 @@ pub(super) struct Cells {
     normals: Vec<Vector3<f64>>,
     /// The half-planes the start of a cell's cycle was followed through, and its pieces
     /// before they are turned to that start.
-    lines: Vec<([f64; 2], f64)>,
+    lines: Vec<Line>,
     ring: Vec<Piece>,
     /// Whether each vertex of a cell built from its vertices is in front of its chart.
     front: Vec<bool>,
     /// The current cell's line `n·x = β` with each neighbour (β NaN beyond 2c).
-    line_of: Vec<([f64; 2], f64)>,
+    line_of: Vec<Line>,
     /// The cut-off c of the last frame with its cos 2c and tan c.
     trig: (f64, f64, f64),
     /// Cells built by clipping (their fan not closed, or a Voronoi vertex behind or beyond
@@ -298,10 +301,9 @@ fn fan_polygon(
 /// circle computed from the edge's line (`(u + x1 e1 + x2 e2)·(u − v) = 0`, v the neighbour):
 /// the edges' ends only say where on the line an edge starts and ends (at infinity beyond a
 /// vertex behind the chart). An edge with a neighbour beyond 2c cannot meet the disk.
-#[allow(clippy::too_many_arguments)]
 fn cut_lines(
     (poly, front): (&[([f64; 2], usize)], &[bool]),
-    line_of: &[([f64; 2], f64)],
+    line_of: &[Line],
     tan_c: f64,
     pieces: &mut Vec<Piece>,
 ) -> Result<(), Fallback> {
@@ -327,7 +329,7 @@ fn cut_lines(
         let (n, beta) = line_of[j];
         let nn = dot(n, n);
         let h2 = r2 * nn - beta * beta;
-        if !(h2 > 0.0) {
+        if h2.is_nan() || h2 <= 0.0 {
             continue;
         }
         let h = h2.sqrt();
@@ -387,7 +389,7 @@ fn clipping_start(
     (u, e1, e2): (&Vector3<f64>, &Vector3<f64>, &Vector3<f64>),
     neighbours: &[usize],
     (cos_2c, big): (f64, f64),
-    (lines, line_of): (&mut Vec<([f64; 2], f64)>, &mut [([f64; 2], f64)]),
+    (lines, line_of): (&mut Vec<Line>, &mut [Line]),
 ) -> Result<[f64; 2], Fallback> {
     let mut s = [-big, -big];
     lines.clear();
