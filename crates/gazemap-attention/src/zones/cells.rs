@@ -14,6 +14,15 @@ use nalgebra::Vector3;
 use super::contour::Fallback;
 use super::kinks::CellGeometry;
 
+/// Where a Voronoi vertex is in a cell's chart: behind it (or at its horizon), in front and
+/// outside the disk, or inside the disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Place {
+    Behind,
+    Outside,
+    Inside,
+}
+
 /// A line `n·x = β` of a cell's chart (the bisector with a neighbour).
 type Line = ([f64; 2], f64);
 
@@ -54,8 +63,8 @@ pub(super) struct Cells {
     /// before they are turned to that start.
     lines: Vec<Line>,
     ring: Vec<Piece>,
-    /// Whether each vertex of a cell built from its vertices is in front of its chart.
-    front: Vec<bool>,
+    /// Where each vertex of a cell built from its vertices is (see [`Place`]).
+    front: Vec<Place>,
     /// The current cell's line `n·x = β` with each neighbour (β NaN beyond 2c).
     line_of: Vec<Line>,
     /// The cut-off c of the last frame with its cos 2c and tan c.
@@ -224,7 +233,7 @@ fn build_cells(
         let (e1, e2) = chart(u);
         let first = pieces.len();
         let chart = (u, &e1, &e2);
-        if fan_polygon(fans.of(i), normals, chart, poly, front) {
+        if fan_polygon(fans.of(i), normals, chart, tan_c, (poly, front)) {
             // The Voronoi cell from its vertices; the cycle starts where the clipping's would.
             let neighbours = geometry.neighbours(i);
             let buffers = (&mut *lines, &mut line_of[..]);
@@ -269,16 +278,15 @@ fn build_cells(
 
 /// The Voronoi cell of a marker (direction `u`, chart `e1, e2`) in its chart into `poly`:
 /// the gnomonic images of its triangles' normals `normals` around its fan, each with the
-/// neighbour of the edge that starts there, and whether each is in front of the chart
-/// (`front`; a vertex behind it, or at its horizon, is where the cell's edges go to infinity
-/// in the chart); false (and the caller clips) where the fan is empty or a normal is not
+/// neighbour of the edge that starts there, and where each is (`front`; a vertex behind the
+/// chart, or at its horizon, is where the cell's edges go to infinity in the chart); false (and the caller clips) where the fan is empty or a normal is not
 /// precise (NaN).
 fn fan_polygon(
     fan: &[(usize, usize)],
     normals: &[Vector3<f64>],
     (u, e1, e2): (&Vector3<f64>, &Vector3<f64>, &Vector3<f64>),
-    poly: &mut Vec<([f64; 2], usize)>,
-    front: &mut Vec<bool>,
+    tan_c: f64,
+    (poly, front): (&mut Vec<([f64; 2], usize)>, &mut Vec<Place>),
 ) -> bool {
     poly.clear();
     front.clear();
@@ -291,7 +299,13 @@ fn fan_polygon(
         let inv = 1.0 / d;
         let x = [e1.dot(w) * inv, e2.dot(w) * inv];
         poly.push((x, j));
-        front.push(d > 0.0 && x[0].abs().max(x[1].abs()) < 1e100);
+        front.push(if !(d > 0.0 && x[0].abs().max(x[1].abs()) < 1e100) {
+            Place::Behind
+        } else if dot(x, x) < tan_c * tan_c {
+            Place::Inside
+        } else {
+            Place::Outside
+        });
     }
     !fan.is_empty()
 }
@@ -302,7 +316,7 @@ fn fan_polygon(
 /// the edges' ends only say where on the line an edge starts and ends (at infinity beyond a
 /// vertex behind the chart). An edge with a neighbour beyond 2c cannot meet the disk.
 fn cut_lines(
-    (poly, front): (&[([f64; 2], usize)], &[bool]),
+    (poly, front): (&[([f64; 2], usize)], &[Place]),
     line_of: &[Line],
     tan_c: f64,
     pieces: &mut Vec<Piece>,
@@ -318,7 +332,19 @@ fn cut_lines(
     for e in 0..m {
         let e_next = if e + 1 == m { 0 } else { e + 1 };
         let ((a, j), (b, _)) = (poly[e], poly[e_next]);
-        let (a_front, b_front) = (front[e], front[e_next]);
+        let (a_at, b_at) = (front[e], front[e_next]);
+        if a_at == Place::Inside && b_at == Place::Inside {
+            // The whole edge is inside the disk.
+            if exit.is_some() {
+                return Err(Fallback::Topology);
+            }
+            pieces.push(Piece {
+                edge: Edge::Shared(j),
+                x: a,
+            });
+            continue;
+        }
+        let (a_front, b_front) = (a_at != Place::Behind, b_at != Place::Behind);
         if !(a_front || b_front) || j == NONE {
             continue;
         }
