@@ -8,6 +8,20 @@
 //! of great-circle arcs (an edge shared with marker j, [`Edge::Shared`]) and cut-off arcs
 //! ([`Edge::Cap`], or the whole [`Edge::Circle`]), counter-clockwise about `u`. A piece is
 //! stored by where it starts; it ends where the next piece of its cycle starts.
+//!
+//! **How a cell is built** (session 12). Its polygon's vertices are the Voronoi vertices, the
+//! outward normals of the Delaunay triangles around the marker (its *fan*, kept per
+//! triangulation; each normal computed once per frame for the three cells that share it),
+//! projected into the chart; a vertex behind the chart (a hull marker's) sends its edges to
+//! infinity. Where an edge meets the circle is computed from the edge's line (the bisector of
+//! the two markers), the vertices only saying which part of the line the edge is; an edge with
+//! both ends inside the disk is taken whole. The cycle starts where the former construction's
+//! started (the square of half-width 1.5 tan c clipped by the neighbours' half-planes in
+//! index order, Sutherland–Hodgman): at the first edge meeting the disk from that polygon's
+//! first vertex, which is followed through the half-planes without building the polygon
+//! (module tests: the same cycles from the same starts as that construction, kept as their
+//! reference). A cell whose fan does not close (a degenerate triangulation) or has a sliver
+//! triangle (a normal not precise) is built by that clipping.
 
 use nalgebra::Vector3;
 
