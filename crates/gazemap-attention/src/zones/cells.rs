@@ -936,11 +936,16 @@ mod tests {
             );
         }
         println!("{seen:?}");
-        // The cases cover caps, whole circles (a cell inside the disk) and coincident markers.
+        // The cases cover caps, whole circles (a cell inside the disk), hull markers (every set
+        // has its hull, whose cells have Voronoi vertices behind their charts) and coincident
+        // markers; few cells are clipped (those beside a close pair's sliver triangles) and
+        // every cycle starts where the clipping's does.
         assert!(seen.cells > 30_000 && seen.shared > 50_000, "{seen:?}");
         assert!(seen.caps > 20_000 && seen.circles > 100, "{seen:?}");
         assert!(
-            seen.errors[Fallback::Unsupported as usize] > 100,
+            seen.errors[Fallback::Unsupported as usize] > 100
+                && seen.clipped < seen.cells / 20
+                && seen.turned == 0,
             "{seen:?}"
         );
     }
@@ -999,6 +1004,10 @@ mod tests {
         }
         println!("{seen:?}");
         assert!(seen.cells > 10_000 && seen.caps > 10_000, "{seen:?}");
+        // Both fall back for lack of a proper cycle, and they differ (a cell's outcome or its
+        // pieces) in at most 3% of these degenerate frames.
+        assert!(seen.errors[Fallback::Topology as usize] > 10, "{seen:?}");
+        assert!(seen.differ < 120, "{seen:?}");
     }
 
     #[test]
@@ -1036,6 +1045,8 @@ mod tests {
             seen.cells > 100_000 && seen.errors.iter().sum::<usize>() == 0,
             "{seen:?}"
         );
+        // Every cell of the car is built from its Voronoi vertices, from the clipping's start.
+        assert!(seen.clipped == 0 && seen.turned == 0, "{seen:?}");
     }
 
     /// The building's time per frame on the default study's head positions (2000 consecutive
