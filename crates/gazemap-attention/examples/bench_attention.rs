@@ -221,18 +221,34 @@ fn main() {
     // Against the converged column masses (adaptive Simpson at 1e-9, no shortcut) on every
     // 329th frame (1 166 of the study's).
     let (mut fast, mut slow) = (vec![0.0; zones.len()], vec![0.0; zones.len()]);
+    // A frame's largest error against the converged masses and whether the contours gave its
+    // masses, if `only` accepts it (given whether it had a cell around a model pole).
+    let mut error_of = |f: &PredictedFrame,
+                        work: &mut MassWorkspace,
+                        only: &dyn Fn(bool) -> bool|
+     -> Option<(f64, bool)> {
+        let Outcome::Predicted(p) = &f.outcome else {
+            return None;
+        };
+        let head = Point3::from(p.pose.position_m);
+        let g = gazemap_attention::AngleGaussian::of_prediction(p);
+        let (poles, frames) = (work.contour_pole_frames(), work.contour_counters().0);
+        zones.masses_of(&g, &p.target_frame, &head, work, &mut fast);
+        if !only(work.contour_pole_frames() > poles) {
+            return None;
+        }
+        let by_contours = work.contour_counters().0 > frames;
+        zones.masses_converged_of(&g, &p.target_frame, &head, work, &mut slow);
+        let e = fast
+            .iter()
+            .zip(&slow)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        Some((e, by_contours))
+    };
     let (mut largest, mut sum, mut count, mut over) = (0.0f64, 0.0, 0usize, 0usize);
     for f in predicted.iter().step_by(329) {
-        if let Outcome::Predicted(p) = &f.outcome {
-            let head = Point3::from(p.pose.position_m);
-            let g = gazemap_attention::AngleGaussian::of_prediction(p);
-            zones.masses_of(&g, &p.target_frame, &head, &mut work, &mut fast);
-            zones.masses_converged_of(&g, &p.target_frame, &head, &mut work, &mut slow);
-            let e = fast
-                .iter()
-                .zip(&slow)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+        if let Some((e, _)) = error_of(f, &mut work, &|_| true) {
             largest = largest.max(e);
             sum += e;
             count += 1;
@@ -246,23 +262,10 @@ fn main() {
     // The same on the frames (of every 7th) with a cell around a model pole.
     let (mut largest, mut count, mut contours) = (0.0f64, 0usize, 0usize);
     for f in predicted.iter().step_by(7) {
-        if let Outcome::Predicted(p) = &f.outcome {
-            let head = Point3::from(p.pose.position_m);
-            let g = gazemap_attention::AngleGaussian::of_prediction(p);
-            let (poles, (frames, _, _)) = (work.contour_pole_frames(), work.contour_counters());
-            zones.masses_of(&g, &p.target_frame, &head, &mut work, &mut fast);
-            if work.contour_pole_frames() == poles {
-                continue;
-            }
-            contours += work.contour_counters().0 - frames;
-            zones.masses_converged_of(&g, &p.target_frame, &head, &mut work, &mut slow);
-            let e = fast
-                .iter()
-                .zip(&slow)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+        if let Some((e, by_contours)) = error_of(f, &mut work, &|pole| pole) {
             largest = largest.max(e);
             count += 1;
+            contours += usize::from(by_contours);
         }
     }
     println!(
