@@ -21,6 +21,8 @@ use gazemap_study::model::TargetFrame;
 
 /// Tolerance of the empty-circumcircle test (of the triple product, unit vectors).
 const EMPTY_TOL: f64 = 1e-13;
+/// Most edge flips tried before all triples are searched again.
+const FLIPS: usize = 8;
 
 /// The Delaunay triangles of a head position's marker directions and what follows from them.
 #[derive(Debug, Clone, Default)]
@@ -92,7 +94,7 @@ impl CellGeometry {
     /// Brings the triangulation up to date with `units` (searching all triples when the cached
     /// one fails its check).
     pub(crate) fn update(&mut self, units: &[Vector3<f64>]) {
-        if self.valid(units) {
+        if self.valid(units) || self.flipped(units) {
             return;
         }
         self.searches += 1;
@@ -127,6 +129,64 @@ impl CellGeometry {
                 }
             }
         }
+        self.derive(n);
+    }
+
+    /// Restores the cached triangulation by edge flips (Lawson's: an edge whose far corner is
+    /// above the triangle's plane is replaced by the other diagonal of its two triangles),
+    /// at most [`FLIPS`] of them; whether it is then Delaunay (every edge locally, then every
+    /// triangle's plane with all markers below it). A head that moves a little flips one or two edges of nearly cocircular markers:
+    /// cheaper than searching all triples.
+    fn flipped(&mut self, units: &[Vector3<f64>]) -> bool {
+        let n = units.len();
+        if n < 5 || self.offsets.len() != n + 1 || self.opposite.len() != self.triangles.len() {
+            return false;
+        }
+        for _ in 0..FLIPS {
+            let failing = self
+                .triangles
+                .iter()
+                .zip(&self.opposite)
+                .enumerate()
+                .find_map(|(t, (&[i, j, k], far))| {
+                    let v = (units[j] - units[i]).cross(&(units[k] - units[i]));
+                    (0..3)
+                        .find(|&e| v.dot(&(units[far[e]] - units[i])) > EMPTY_TOL)
+                        .map(|e| (t, e))
+                });
+            let Some((t, e)) = failing else {
+                // Locally Delaunay everywhere; flips can fold the surface, so the global test
+                // decides (every marker below every triangle's plane).
+                return self.triangles.iter().all(|&[i, j, k]| {
+                    let v = (units[j] - units[i]).cross(&(units[k] - units[i]));
+                    units.iter().all(|m| v.dot(&(m - units[i])) <= EMPTY_TOL)
+                });
+            };
+            // Triangle t is (a, b, c) with the edge (a, b); the other one is (b, a, m): the
+            // quadrilateral a → m → b → c keeps its orientation in (a, m, c) and (m, b, c).
+            let [i, j, k] = self.triangles[t];
+            let (a, b, c) = [(i, j, k), (j, k, i), (k, i, j)][e];
+            let m = self.opposite[t][e];
+            let other = self
+                .triangles
+                .iter()
+                .position(|tr| tr.contains(&a) && tr.contains(&b) && tr.contains(&m));
+            let Some(t2) = other.filter(|&t2| t2 != t && m != c) else {
+                return false;
+            };
+            self.triangles[t] = [a, m, c];
+            self.triangles[t2] = [m, b, c];
+            self.derive(n);
+            if self.opposite.len() != self.triangles.len() {
+                return false;
+            }
+        }
+        false
+    }
+
+    /// The edges with their opposite corners, the far corners and the neighbour lists of the
+    /// triangles of `n` markers.
+    fn derive(&mut self, n: usize) {
         // Edges with their opposite corners, and the neighbour lists.
         self.edges.clear();
         let mut pairs: Vec<(usize, usize, usize)> = Vec::with_capacity(3 * self.triangles.len());
@@ -294,5 +354,74 @@ impl CellGeometry {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The triangles as a set of triples, each rotated to start at its least corner.
+    fn canonical(g: &CellGeometry) -> Vec<[usize; 3]> {
+        let mut t: Vec<[usize; 3]> = g
+            .triangles
+            .iter()
+            .map(|&[i, j, k]| match i.min(j).min(k) {
+                m if m == i => [i, j, k],
+                m if m == j => [j, k, i],
+                _ => [k, i, j],
+            })
+            .collect();
+        t.sort_unstable();
+        t
+    }
+
+    /// Markers moving a little at every step (as the head does between frames): the
+    /// triangulation kept by flips is the one a search of all triples finds, at every step,
+    /// and the flips spare most searches.
+    #[test]
+    fn flips_keep_the_triangulation_a_search_finds() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut kept = CellGeometry::default();
+        let mut flips_used = 0;
+        for case in 0..20 {
+            // 21 directions in front of the camera (a car's markers' spread).
+            let mut units: Vec<Vector3<f64>> = (0..21)
+                .map(|_| {
+                    let (t, f) = (rng.random_range(-1.2..1.2), rng.random_range(-0.9..0.5));
+                    Vector3::new(
+                        -f64::cos(f) * f64::sin(t),
+                        f64::sin(f),
+                        -f64::cos(f) * f64::cos(t),
+                    )
+                })
+                .collect();
+            for _ in 0..200 {
+                for u in &mut units {
+                    let step = Vector3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                    );
+                    *u = (*u + step * 4e-3).normalize();
+                }
+                let (searches, valid) = (kept.searches, kept.valid(&units));
+                kept.update(&units);
+                if !valid && kept.searches == searches {
+                    flips_used += 1;
+                }
+                let mut fresh = CellGeometry::default();
+                fresh.update(&units);
+                assert_eq!(canonical(&kept), canonical(&fresh), "case {case}");
+                assert_eq!(kept.neighbours, fresh.neighbours, "case {case}");
+            }
+        }
+        assert!(
+            flips_used > 10 * kept.searches,
+            "flips {flips_used}, searches {}",
+            kept.searches
+        );
     }
 }
