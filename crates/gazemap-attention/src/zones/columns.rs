@@ -1027,6 +1027,7 @@ mod tests {
         let mut cached = CellGeometry::default();
         let mut units = Vec::new();
         let (mut a, mut b) = (Vec::new(), Vec::new());
+        let (mut last, mut changes) = (Vec::new(), 0usize);
         let mut head = Point3::new(0.0, 0.05, 0.75);
         for step in 0..60 {
             // Millimetres of movement, and every tenth step a jump of centimetres.
@@ -1067,9 +1068,17 @@ mod tests {
                 k
             };
             assert_eq!(key(&a), key(&b));
+            let mut now = cached.triangles().to_vec();
+            now.iter_mut().for_each(|t| t.sort_unstable());
+            now.sort_unstable();
+            changes += usize::from(step > 0 && now != last);
+            last = now;
         }
+        // The jumps changed the triangulation; the cache followed by edge flips or searches,
+        // never searching at every step.
+        assert!(changes >= 1, "the triangulation never changed");
         assert!(
-            cached.searches > 1 && cached.searches < 60,
+            cached.searches >= 1 && cached.searches < 60,
             "{}",
             cached.searches
         );
