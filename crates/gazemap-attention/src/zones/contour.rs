@@ -70,7 +70,7 @@ use nalgebra::{Rotation3, Vector3};
 
 use super::cells::{Cells, Edge, NONE};
 use super::column::{atan2_fast, sin_cos_near};
-use super::flux::{PLANES, Plane, Planes, Points};
+use super::flux::{PLANES, Plane, Planes, Points, g_of};
 use super::kinks::CellGeometry;
 use super::{AngleGaussian, ZoneSet, to_camera};
 
@@ -209,12 +209,7 @@ fn segment(za: [f64; 2], zb: [f64; 2]) -> f64 {
     let at = |tau: f64| {
         let z = [za[0] + tau * dz[0], za[1] + tau * dz[1]];
         let t = dot(z, z);
-        let g = if t < 1e-2 {
-            0.5 - t * (1.0 / 8.0 - t * (1.0 / 48.0 - t * (1.0 / 384.0 - t * (1.0 / 3840.0))))
-        } else {
-            (1.0 - gazemap_gp::exp_neg(0.5 * t)) / t
-        };
-        g * cross(z, dz)
+        g_of(t, gazemap_gp::exp_neg(0.5 * t)) * cross(z, dz)
     };
     (0..pieces)
         .map(|k| {

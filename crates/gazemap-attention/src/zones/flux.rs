@@ -215,10 +215,7 @@ impl Points {
                 let db = k * (ps[i] * ib - rho * da);
                 let t = a * a + b * b;
                 let e = exp_neg(0.5 * t);
-                let series = 0.5
-                    - t * (1.0 / 8.0 - t * (1.0 / 48.0 - t * (1.0 / 384.0 - t * (1.0 / 3840.0))));
-                let g = if t < 1e-2 { series } else { (1.0 - e) / t };
-                flux[i] += g * (a * db - b * da);
+                flux[i] += g_of(t, e) * (a * db - b * da);
                 z1[i] = a;
                 z2[i] = b;
                 r[i] = t.sqrt();
@@ -231,6 +228,14 @@ impl Points {
     pub(super) fn z(&self, p: usize, i: usize) -> [f64; 2] {
         [self.planes[p].z1[i], self.planes[p].z2[i]]
     }
+}
+
+/// `g(t) = (1 − e^{−t/2})/t` given `e = e^{−t/2}`: its series below t = 1e-2 (truncated at t⁴,
+/// remainder below 3e-15), branch-free (a select), for the kernel and the pole closure.
+#[inline(always)]
+pub(super) fn g_of(t: f64, e: f64) -> f64 {
+    let series = 0.5 - t * (1.0 / 8.0 - t * (1.0 / 48.0 - t * (1.0 / 384.0 - t * (1.0 / 3840.0))));
+    if t < 1e-2 { series } else { (1.0 - e) / t }
 }
 
 /// Makes `v` at least `len` long (never shorter: the columns are reused across frames).
