@@ -11,7 +11,8 @@
 //! 3 runs), on consecutive frames (least of 3 runs), against the converged columns (the largest
 //! error, on every 329th frame) and by the reference grid, on fewer frames. `MASSES_ONLY=1`
 //! stops after the zone masses; `REPEAT=1` only times the masses, each frame 20 times over
-//! (for a profile of them alone).
+//! (for a profile of them alone). `ZONES=FILE` takes the zones of a zones file (with polygons,
+//! checked against the midpoint lattice, `ZoneSet::masses_lattice_of`, instead).
 //!
 //! `cargo run --release -p gazemap-attention --example bench_attention [DRIVERS]`
 
@@ -61,7 +62,23 @@ fn main() {
     let config = Config::default();
     let study = simulate(&config).unwrap();
     let records: Vec<FrameRecord> = study.frames().cloned().collect();
-    let zones = ZoneSet::from_markers(study.markers()).unwrap();
+    // `ZONES=FILE`: a zones file (e.g. `examples/zones.json`, with a polygon) instead of the
+    // default zones of the markers' groups.
+    // The converged columns do not solve polygons: with polygons the masses are checked
+    // against the midpoint lattice of 900² points instead.
+    let (zones, polygons) = match std::env::var("ZONES") {
+        Ok(path) => {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let file =
+                gazemap_formats::ZonesFile::parse(std::path::Path::new(&path), &text).unwrap();
+            let polygons = file.zones.iter().any(|z| !z.polygon.is_empty());
+            (
+                ZoneSet::from_file(&file, Some(study.markers())).unwrap(),
+                polygons,
+            )
+        }
+        Err(_) => (ZoneSet::from_markers(study.markers()).unwrap(), false),
+    };
     let train: Vec<&FrameRecord> = records.iter().step_by(5).collect();
     let model = GazeModelParams::new(Preset::Full)
         .inducing(64)
@@ -238,13 +255,22 @@ fn main() {
             return None;
         }
         let by_contours = work.contour_counters().0 > frames;
-        zones.masses_converged_of(&g, &p.target_frame, &head, work, &mut slow);
+        if polygons {
+            zones.masses_lattice_of(&g, &p.target_frame, &head, 900, &mut slow);
+        } else {
+            zones.masses_converged_of(&g, &p.target_frame, &head, work, &mut slow);
+        }
         let e = fast
             .iter()
             .zip(&slow)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         Some((e, by_contours))
+    };
+    let reference = if polygons {
+        "the midpoint lattice (900²)"
+    } else {
+        "the converged masses"
     };
     let (mut largest, mut sum, mut count, mut over) = (0.0f64, 0.0, 0usize, 0usize);
     for f in predicted.iter().step_by(329) {
@@ -256,7 +282,7 @@ fn main() {
         }
     }
     println!(
-        "against the converged masses ({count} frames): largest error {largest:.2e}, mean {:.1e}, {over} frames above 1e-3",
+        "against {reference} ({count} frames): largest error {largest:.2e}, mean {:.1e}, {over} frames above 1e-3",
         sum / count.max(1) as f64
     );
     // The same on the frames (of every 7th) with a cell around a model pole.
@@ -269,7 +295,7 @@ fn main() {
         }
     }
     println!(
-        "with a cell around a model pole ({count} of every 7th frame, {contours} by the contours): largest error {largest:.2e} against the converged masses"
+        "with a cell around a model pole ({count} of every 7th frame, {contours} by the contours): largest error {largest:.2e} against {reference}"
     );
     if std::env::var_os("MASSES_ONLY").is_some() {
         return;

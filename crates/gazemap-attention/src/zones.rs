@@ -22,9 +22,13 @@
 //! in φ; the columns are integrated over θ by Gauss–Lobatto on the smooth pieces between the
 //! closed-form kinks of the cells (module `kinks`). Both are several times faster in CPU
 //! time than the adaptive grid kept as [`ZoneSet::masses_reference`] (module `quadrature`: the
-//! tests' reference and the method of polygon zones; BENCHMARKS.md), with which they agree to
+//! tests' reference and the fallback of polygon zones; BENCHMARKS.md), with which they agree to
 //! 3e-3, the grid's own error (tested on random distributions and head positions); the
 //! columns converged to 1e-9 ([`ZoneSet::masses_converged_of`]) are the reference of both.
+//! Zone sets with polygons take the contours too (module `contour::polygons`: each polygon
+//! along its edges, cut out of the cells it meets), checked against the midpoint lattice
+//! [`ZoneSet::masses_lattice_of`] (the grid, which takes uniform corners as uniform cells
+//! with polygons, misses up to 3e-2 of a polygon's mass on the study's frames).
 //! They sum to 1 and match Monte Carlo sampling of the Gaussian to 1e-3 (tested, wide and narrow
 //! distributions on zone boundaries). A classification's margin (the angle a direction can
 //! move before another zone's marker is nearer, or before the cut-off) is a lower bound: the

@@ -159,14 +159,34 @@ pub(crate) fn normal_cdf(x: f64) -> f64 {
     }
 }
 
+/// The Lipschitz constant of the map from model to camera directions, and the largest
+/// principal σ of `g`.
+fn spread(frame: &TargetFrame, g: &AngleGaussian) -> (f64, f64) {
+    let lipschitz = match frame {
+        TargetFrame::Camera | TargetFrame::Rotated(_) => 1.0,
+        // x ↦ Sx/|Sx| on unit vectors: |(I − ŷŷᵀ) S t| / |Sx| ≤ s_max / s_min.
+        TargetFrame::Scaled(s) => s.abs().max() / s.abs().min(),
+    };
+    // The largest principal σ: at most max(σθ, σφ) for independent angles, √(σθ² + σφ²) (the
+    // trace's root) otherwise.
+    let d = &g.dist;
+    let sd_max = if g.rho == 0.0 {
+        d.sd_theta.max(d.sd_phi)
+    } else {
+        d.sd_theta.hypot(d.sd_phi)
+    };
+    (lipschitz, sd_max)
+}
+
 impl ZoneSet {
     /// The probability mass of a predicted distribution in each zone (sums to 1), written into
     /// `out` (length [`ZoneSet::len`]). `head_camera` is the measured head position (apex of
     /// the marker cells), `frame` the map of the model's angle space to the camera frame.
     /// Contour integrals over the cells' boundaries (module `zones::contour`), or where they do
     /// not apply columns with closed-form cell boundaries (module `zones::columns`); zone sets
-    /// with polygons, and distributions wider than σφ = 30°, use the reference grid
-    /// ([`ZoneSet::masses_reference`]).
+    /// with polygons take the contours too (module `zones::contour::polygons`), else the
+    /// reference grid ([`ZoneSet::masses_reference`]), which distributions wider than σφ = 30°
+    /// also take.
     pub fn masses(
         &self,
         d: &GazeDistribution,
@@ -195,10 +215,30 @@ impl ZoneSet {
         out: &mut [f64],
     ) {
         let d = &g.dist;
-        if !self.polygons.is_empty()
-            || self.marker_positions.is_empty()
-            || WINDOW * d.sd_phi >= 0.95 * PI
+        if WINDOW * d.sd_phi >= 0.95 * PI
+            || (self.polygons.is_empty() && self.marker_positions.is_empty())
         {
+            self.masses_reference_of(g, frame, head_camera, work, out);
+            return;
+        }
+        if !self.polygons.is_empty() {
+            // Polygon zones: the contours, else the reference grid (the columns do not solve
+            // the polygons' edges).
+            if !work.converged && !work.force_columns {
+                self.marker_directions(head_camera, &mut work.units);
+                let outcome = contour::masses(
+                    self,
+                    g,
+                    frame,
+                    &work.units,
+                    spread(frame, g),
+                    &mut work.contour,
+                    out,
+                );
+                if work.contour.record(outcome, out) {
+                    return;
+                }
+            }
             self.masses_reference_of(g, frame, head_camera, work, out);
             return;
         }
@@ -212,18 +252,7 @@ impl ZoneSet {
             &work.units,
             &self.marker_zone,
         );
-        let lipschitz = match frame {
-            TargetFrame::Camera | TargetFrame::Rotated(_) => 1.0,
-            // x ↦ Sx/|Sx| on unit vectors: |(I − ŷŷᵀ) S t| / |Sx| ≤ s_max / s_min.
-            TargetFrame::Scaled(s) => s.abs().max() / s.abs().min(),
-        };
-        // The largest principal σ: at most max(σθ, σφ) for independent angles, √(σθ² + σφ²)
-        // (the trace's root) otherwise.
-        let sd_max = if g.rho == 0.0 {
-            d.sd_theta.max(d.sd_phi)
-        } else {
-            d.sd_theta.hypot(d.sd_phi)
-        };
+        let (lipschitz, sd_max) = spread(frame, g);
         if !work.exhaustive && centre.margin > lipschitz * DISK * sd_max {
             out[centre.zone] = 1.0;
             return;

@@ -63,10 +63,12 @@
 //! less the cut-off, over the σ and the map's Lipschitz constant, in the camera frame and in
 //! model space) is not built.
 
+mod polygons;
+
 use std::f64::consts::{PI, TAU};
 
 use gazemap_study::model::TargetFrame;
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::cells::{Cells, Edge, NONE};
 use super::column::{atan2_fast, sin_cos_near};
@@ -132,12 +134,16 @@ pub(crate) struct ContourScratch {
     pub(crate) pole_frames: usize,
     /// The Delaunay triangulation of the marker directions (kept across frames).
     geometry: CellGeometry,
+    /// The polygon zones' buffers (module `polygons`).
+    polygons: polygons::PolygonScratch,
 }
 
 /// A curve of model-space directions (not unit) with its derivative: a great-circle edge as
 /// the straight segment of the gnomonic chart, `d(t) = p + t·q` (the chart's points are
-/// directions up to scale, and the map to model space is linear), or a cut-off arc
-/// `d(s) = c + cos s·a + sin s·b`.
+/// directions up to scale, and the map to model space is linear), a cut-off arc
+/// `d(s) = c + cos s·a + sin s·b`, or a polygon's edge, straight in the camera frame's angles:
+/// `d(s) = M·v(a + s·b)`, `v(θ, φ)` the camera direction of `(θ, φ)` and `M` the map to model
+/// space.
 #[derive(Debug, Clone, Copy)]
 enum Curve {
     Line {
@@ -149,6 +155,11 @@ enum Curve {
         a: Vector3<f64>,
         b: Vector3<f64>,
     },
+    Angular {
+        a: [f64; 2],
+        b: [f64; 2],
+        m: Matrix3<f64>,
+    },
 }
 
 impl Curve {
@@ -159,6 +170,14 @@ impl Curve {
             Curve::Arc { c, a, b } => {
                 let (sn, cs) = sin_cos_small(s);
                 ((c + a * cs + b * sn).into(), (b * cs - a * sn).into())
+            }
+            Curve::Angular { a, b, m } => {
+                let (st, ct) = (a[0] + s * b[0]).sin_cos();
+                let (sp, cp) = (a[1] + s * b[1]).sin_cos();
+                let v = Vector3::new(-cp * st, sp, -cp * ct);
+                let dv = Vector3::new(-cp * ct, 0.0, cp * st) * b[0]
+                    + Vector3::new(sp * st, cp, sp * ct) * b[1];
+                ((m * v).into(), (m * dv).into())
             }
         }
     }
@@ -181,7 +200,7 @@ impl Curve {
         let t = match self {
             // h is linear along a line.
             Curve::Line { .. } => s0 + (s1 - s0) * h0 / (h0 - h1),
-            Curve::Arc { .. } => {
+            Curve::Arc { .. } | Curve::Angular { .. } => {
                 let (mut lo, mut hi) = (s0, s1);
                 for _ in 0..60 {
                     let mid = 0.5 * (lo + hi);
@@ -274,6 +293,30 @@ impl ModelMap {
             ModelMap::Scale(inv) => v.component_mul(inv),
         }
     }
+
+    /// The map as a matrix.
+    fn matrix(&self) -> Matrix3<f64> {
+        match self {
+            ModelMap::Identity => Matrix3::identity(),
+            ModelMap::Rotate(r) => *r.matrix(),
+            ModelMap::Scale(inv) => Matrix3::from_diagonal(inv),
+        }
+    }
+}
+
+/// Whether the edge between the cells of markers `i` and `j` is integrated once for both (by
+/// the lower marker; never within one zone): `j`'s cell is built, and both are integrated in
+/// the same branches of θ, neither around a pole.
+fn shares_edge(
+    (near, branches, poles): (&[bool], &[Branch], &[Option<f64>]),
+    i: usize,
+    j: usize,
+) -> bool {
+    near[j]
+        && branches[j].1 == branches[i].1
+        && (branches[j].0 - branches[i].0).abs() < 0.5 * PI
+        && poles[i].is_none()
+        && poles[j].is_none()
 }
 
 /// `a + 2πk` nearest to `centre`.
@@ -602,8 +645,14 @@ pub(super) fn masses(
     s.near.extend(units.iter().map(|u| {
         mean.dot(u) >= near_cos && model_mean.dot(&to_model(*u).normalize()) >= model_cos
     }));
-    s.geometry.update(units);
-    s.cells.build(units, c, &s.near, &s.geometry)?;
+    if units.is_empty() {
+        // Polygons only: no cells.
+        s.cells.cells.clear();
+        s.cells.pieces.clear();
+    } else {
+        s.geometry.update(units);
+        s.cells.build(units, c, &s.near, &s.geometry)?;
+    }
     // Each cell is integrated in the branch of θ around its marker's (nearest μθ): its
     // boundary then never crosses the branch's seam unless it winds around a pole.
     // Two cells share an edge's integral only if their branches agree: the same branch of
@@ -659,14 +708,7 @@ pub(super) fn masses(
             // the lower marker, for both zones (never within one zone). Otherwise (marker j's
             // cell not built, or integrated in another branch of θ) each cell integrates it
             // for itself.
-            let branches = &s.branches;
-            let shared = |j: usize| {
-                s.near[j]
-                    && branches[j].1 == branch.1
-                    && (branches[j].0 - branch.0).abs() < 0.5 * PI
-                    && s.poles[i].is_none()
-                    && s.poles[j].is_none()
-            };
+            let shared = |j: usize| shares_edge((&s.near, &s.branches, &s.poles), i, j);
             let other = match piece.edge {
                 Edge::Shared(j) if j == NONE || (shared(j) && (zone_of[j] == owner || j < i)) => {
                     continue;
@@ -736,6 +778,17 @@ pub(super) fn masses(
                 }
             }
         }
+    }
+    if !zones.polygons.is_empty() {
+        let geometry = polygons::Frame {
+            frame,
+            map: &map,
+            planes: &w,
+            units,
+            cutoff: (cos_c, sin_c),
+            elsewhere,
+        };
+        polygons::add_parts(zones, &geometry, s)?;
     }
     s.points.evaluate(&w);
     let theta = &s.points.theta;

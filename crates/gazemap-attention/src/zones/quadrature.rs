@@ -1,6 +1,7 @@
 //! The reference zone-mass quadrature ([`ZoneSet::masses_reference`]; the first method, about
 //! 1.3 ms per frame, before the column method of `super::columns`): kept as the reference of the
-//! tests and as the method of zone sets with polygons.
+//! tests and as the fallback of zone sets with polygons where the contours do not apply; and
+//! the midpoint lattice ([`ZoneSet::masses_lattice_of`]) that checks every method.
 //!
 //! In the normalized coordinates `u = (θ − μθ)/σθ`, `v = (φ − μφ)/σφ` the square `[−4.5, 4.5]²`
 //! is cut into 12 × 12 cells whose weights are exact products of normal probabilities (the
@@ -67,6 +68,45 @@ impl ZoneSet {
         for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
             self.cell(w, level + 1, 2 * i + di, 2 * j + dj, out);
         }
+    }
+}
+
+impl ZoneSet {
+    /// The zone masses by the midpoint rule on an `n × n` lattice of the whitened square
+    /// [−6, 6]², turned by half a radian (boundaries straight in the angles would otherwise run
+    /// along its rows, an error of order 1/n), each point given to the zone
+    /// [`ZoneSet::classify`] says; the mass beyond the disk of radius 6 is below 2e-8. An
+    /// independent check of every method, polygons included (the tests and the benchmark: at
+    /// n = 900 within ≈ 3e-4 of n = 2400, which is within 1e-4 of the contours). Sums to 1.
+    pub fn masses_lattice_of(
+        &self,
+        g: &AngleGaussian,
+        frame: &TargetFrame,
+        head_camera: &Point3<f64>,
+        n: usize,
+        out: &mut [f64],
+    ) {
+        let mut units = Vec::new();
+        self.marker_directions(head_camera, &mut units);
+        let d = &g.dist;
+        let k = (1.0 - g.rho * g.rho).sqrt();
+        let h = 12.0 / n.max(1) as f64;
+        let pdf = |x: f64| (-0.5 * x * x).exp() / (2.0 * PI).sqrt();
+        let (sa, ca) = 0.5f64.sin_cos();
+        out.iter_mut().for_each(|v| *v = 0.0);
+        for a in 0..n {
+            let x = -6.0 + (a as f64 + 0.5) * h;
+            for b in 0..n {
+                let y = -6.0 + (b as f64 + 0.5) * h;
+                let (u, v) = (ca * x - sa * y, sa * x + ca * y);
+                let (st, ct) = (d.theta + d.sd_theta * u).sin_cos();
+                let (sp, cp) = (d.phi + d.sd_phi * (g.rho * u + k * v)).sin_cos();
+                let zone = self.classify(&to_camera(frame, -cp * st, sp, -cp * ct), &units);
+                out[zone] += pdf(u) * pdf(v);
+            }
+        }
+        let sum: f64 = out.iter().sum();
+        out.iter_mut().for_each(|v| *v /= sum);
     }
 }
 
