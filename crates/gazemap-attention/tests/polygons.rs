@@ -263,3 +263,48 @@ fn a_polygon_around_a_pole_takes_the_grid() {
     assert!(!contours, "a vertex at the pole: the grid");
     assert!(m[1] > 0.05, "the sky's mass {}", m[1]);
 }
+
+/// The defect this file's first version had, kept as its case (a frame of the study, Scaled
+/// Eq. 1 frame): the L-shaped polygon's edge along φ = −20° grazes a windshield cell's cut-off
+/// circle, crossing it twice between two samples. With sign changes alone both crossings were
+/// missed, the whole edge was taken as inside the cell (by its middle), and the road's mass
+/// came out 0.048 too large (then handed to the grid by the range check). The samples' slopes
+/// now find the extremum between and both crossings.
+#[test]
+fn an_edge_grazing_a_cut_off_circle_crosses_it_twice() {
+    let mut text: String = include_str!("../../../examples/zones.json").to_owned();
+    let at = text
+        .find(r#"{"name": "phone_holder""#)
+        .expect("the example has its phone holder");
+    let end = at + text[at..].find('}').unwrap() + 1;
+    text.replace_range(
+        at..end,
+        r#"{"name": "dashboard", "role": "driving_related", "polygon_deg": [[10, -30], [40, -30], [40, -8], [30, -8], [30, -20], [10, -20]]}"#,
+    );
+    let markers: MarkerSet = Car::new(&Config::default().car).unwrap().markers().clone();
+    let zones = ZoneSet::from_file(&zones_file(&text), Some(&markers)).unwrap();
+    let g = AngleGaussian::independent(GazeDistribution {
+        theta: -0.08242829086284176,
+        phi: 0.5983405386875198,
+        sd_theta: 0.13281842428259463,
+        sd_phi: 0.22110569047487041,
+    });
+    let frame = TargetFrame::Scaled(Vector3::new(
+        0.031006249471041587,
+        0.008625036616417468,
+        0.02034458250186044,
+    ));
+    let head = Point3::new(
+        0.025399269441273024,
+        0.02790426797333652,
+        0.7742389201849386,
+    );
+    let mut work = MassWorkspace::default();
+    let (m, contours) = masses(&zones, &g, &frame, &head, &mut work);
+    assert!(contours, "the contours gave the frame");
+    let mut reference = vec![0.0; zones.len()];
+    zones.masses_lattice_of(&g, &frame, &head, 900, &mut reference);
+    for (z, (a, b)) in m.iter().zip(&reference).enumerate() {
+        assert!((a - b).abs() < 1e-4, "zone {z}: {a} against {b}");
+    }
+}

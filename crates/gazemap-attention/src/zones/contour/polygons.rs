@@ -14,12 +14,16 @@
 //! centroid.
 //!
 //! **The crossings** are found along the polygon's edges: each edge is sampled at most every
-//! 1/[`SAMPLES_PER_RAD`] radian (of θ, φ; the sphere's distance is never longer), a sign change
-//! of the cell piece's function (`n·y` of a great-circle edge's plane, `u·y − cos c` of the
-//! cut-off circle) brackets a crossing and the Illinois method ends it. Two crossings of one
-//! piece between neighbouring samples (an edge that grazes a piece) are missed; the sliver
-//! between them is thinner than `h²/8` times the relative curvature of the two curves
-//! (h = 0.05 rad: below 3e-4 rad for the cut-off circle of 20°, and its mass a fraction of that).
+//! 1/[`SAMPLES_PER_RAD`] radian (of θ, φ; the sphere's distance is never longer) with the
+//! derivative, and a cell piece's function along it (`n·y` of a great-circle edge's plane,
+//! `u·y − cos c` of the cut-off circle) is followed: a sign change between two samples brackets
+//! a crossing, a sign change of its slope an extremum, which when it is across zero brackets two
+//! (the edge grazes the piece); the Illinois method ends each. Three or more crossings of one
+//! piece within a sample step (curves that wind about each other within 3°) are not looked
+//! for. A sub-piece is then kept or left by its middle alone, so a missed crossing would cost
+//! the whole sub-piece (`an_edge_grazing_a_cut_off_circle_crosses_it_twice` in the tests, the
+//! defect of sign changes alone). The edges are integrated in parts of one sample step, finer
+//! where their model-space θ turns by more than [`MAX_TURN`] (near a model pole).
 //!
 //! **Where it does not apply** (the reference grid takes the frame): a polygon that holds a
 //! model pole or has a vertex within 0.1° of one, and a cell around a model pole that a polygon
@@ -42,6 +46,14 @@ use super::{
 /// Samples per radian (of θ, φ) of a polygon's edge that bracket its crossings.
 pub(super) const SAMPLES_PER_RAD: f64 = 20.0;
 
+/// The largest turn of model-space θ (rad) along one part of a polygon's edge.
+const MAX_TURN: f64 = 0.25;
+/// The most parts per sample step of an edge (more: too near a model pole, the grid).
+const MAX_REFINE: usize = 64;
+
+/// How far past a cell piece's end (in its parameter) a crossing still counts as on it.
+const VERTEX_SLACK: f64 = 1e-9;
+
 /// What the polygons' parts need of the frame.
 pub(super) struct Frame<'a> {
     pub frame: &'a TargetFrame,
@@ -60,6 +72,9 @@ pub(super) struct Frame<'a> {
 struct EdgeSamples {
     a: [f64; 2],
     b: [f64; 2],
+    /// Equal parts the edge is integrated in (at least one per sample step, more where its
+    /// model-space θ turns fast).
+    parts: usize,
     first: usize,
     len: usize,
 }
@@ -70,8 +85,8 @@ pub(super) struct PolygonScratch {
     /// The current polygon's vertices, counter-clockwise.
     vertices: Vec<[f64; 2]>,
     edges: Vec<EdgeSamples>,
-    /// Edge samples: parameter and camera direction.
-    samples: Vec<(f64, Vector3<f64>)>,
+    /// Edge samples: parameter, camera direction and its derivative along the edge.
+    samples: Vec<(f64, Vector3<f64>, Vector3<f64>)>,
     /// Crossings of one cell with the polygon: (piece, parameter on the piece) and (edge,
     /// parameter on the edge).
     piece_cuts: Vec<(usize, f64)>,
@@ -95,15 +110,20 @@ fn angles(y: &Vector3<f64>) -> (f64, f64) {
     ((-y.x).atan2(-y.z), (y.y / n).clamp(-1.0, 1.0).asin())
 }
 
-/// Where `f(s) = n·v(a + s·b) − c0` vanishes between `lo` and `hi` (values `flo`, `fhi` of
-/// opposite signs): the Illinois variant of regula falsi.
+/// The derivative of [`direction`] along `b`: `b_θ ∂v/∂θ + b_φ ∂v/∂φ` at `t`.
+fn derivative(t: [f64; 2], b: [f64; 2]) -> Vector3<f64> {
+    let (st, ct) = t[0].sin_cos();
+    let (sp, cp) = t[1].sin_cos();
+    Vector3::new(-cp * ct, 0.0, cp * st) * b[0] + Vector3::new(sp * st, cp, sp * ct) * b[1]
+}
+
+/// Where `f` vanishes between `lo` and `hi` (values `flo`, `fhi` of opposite signs): the
+/// Illinois variant of regula falsi.
 fn crossing(
-    (a, b): ([f64; 2], [f64; 2]),
-    (n, c0): (Vector3<f64>, f64),
+    f: impl Fn(f64) -> f64,
     (mut lo, mut hi): (f64, f64),
     (mut flo, mut fhi): (f64, f64),
 ) -> f64 {
-    let f = |s: f64| n.dot(&direction([a[0] + s * b[0], a[1] + s * b[1]])) - c0;
     let mut side = 0i8;
     for _ in 0..100 {
         if hi - lo <= 1e-15 {
@@ -159,6 +179,30 @@ fn add(
     });
 }
 
+/// [`add`] of a polygon edge's range `r`, cut where it crosses the edge's `parts` equal parts.
+fn add_edge(
+    s: &mut ContourScratch,
+    curve: Curve,
+    r: (f64, f64),
+    parts: usize,
+    cell: usize,
+    zones: (usize, usize),
+) {
+    let n = parts as f64;
+    let (first, last) = ((r.0 * n).floor() as usize + 1, (r.1 * n).ceil() as usize);
+    let mut from = r.0;
+    for k in first..last {
+        let to = k as f64 / n;
+        if to > from {
+            add(s, curve, (from, to), cell, zones);
+            from = to;
+        }
+    }
+    if r.1 > from {
+        add(s, curve, (from, r.1), cell, zones);
+    }
+}
+
 /// Adds the parts of the polygon zones to `s` (after the cells'): each polygon's edges for
 /// its zone, and for each built cell a polygon may meet, `−mass(C ∩ P)` for the cell's zone
 /// (module docs). `Err` where the method does not apply.
@@ -211,14 +255,31 @@ pub(super) fn add_parts(
             let count = ((length * SAMPLES_PER_RAD).ceil() as usize).max(2);
             step = step.max(length / count as f64);
             let first = ps.samples.len();
+            // The largest turn of model-space θ between neighbouring samples.
+            let (mut turn, mut last) = (0.0f64, None);
             for j in 0..=count {
                 let t = j as f64 / count as f64;
+                let y = direction([a[0] + t * b[0], a[1] + t * b[1]]);
+                let my = to_model(y);
+                let theta = (-my.x).atan2(-my.z);
+                if let Some(prev) = last {
+                    turn = turn.max(wrap_near(theta - prev, 0.0).abs());
+                }
+                last = Some(theta);
                 ps.samples
-                    .push((t, direction([a[0] + t * b[0], a[1] + t * b[1]])));
+                    .push((t, y, derivative([a[0] + t * b[0], a[1] + t * b[1]], b)));
+            }
+            // Parts short in θ, φ and in model θ (the far parts' chord bound, `super`, holds
+            // for nearly straight parts; near a model pole θ turns fast).
+            let refine = (turn / MAX_TURN).ceil().max(1.0) as usize;
+            if refine > MAX_REFINE {
+                s.polygons = ps;
+                return Err(Fallback::Unsupported);
             }
             ps.edges.push(EdgeSamples {
                 a,
                 b,
+                parts: count * refine,
                 first,
                 len: count + 1,
             });
@@ -239,7 +300,7 @@ pub(super) fn add_parts(
         let own = s.branches.len() - 1;
         for e in &ps.edges {
             let curve = Curve::Angular { a: e.a, b: e.b, m };
-            add(s, curve, (0.0, 1.0), own, (*zone, NO_ZONE));
+            add_edge(s, curve, (0.0, 1.0), e.parts, own, (*zone, NO_ZONE));
         }
         // The cells the polygon may meet.
         let reach = (cos_c * (0.5 * step).cos() - sin_c * (0.5 * step).sin()).max(-1.0);
@@ -252,7 +313,7 @@ pub(super) fn add_parts(
             // Every boundary point is within step/2 of a sample: beyond c + step/2 of all
             // samples the boundary misses the cap, which is then inside the polygon or out.
             let meets = point_in_polygon(&ps.vertices, ut, up)
-                || ps.samples.iter().any(|(_, y)| y.dot(&u) >= reach);
+                || ps.samples.iter().any(|(_, y, _)| y.dot(&u) >= reach);
             if !meets {
                 continue;
             }
@@ -298,19 +359,37 @@ fn cut_cell(
             Edge::Cap | Edge::Circle => (u, cos_c),
         };
         for (k, e) in ps.edges.iter().enumerate() {
+            let at = |s: f64| [e.a[0] + s * e.b[0], e.a[1] + s * e.b[1]];
+            let f = |s: f64| normal.dot(&direction(at(s))) - c0;
+            let slope = |s: f64| normal.dot(&derivative(at(s), e.b));
             let samples = &ps.samples[e.first..e.first + e.len];
-            let mut prev = (samples[0].0, normal.dot(&samples[0].1) - c0);
-            for &(t, y) in &samples[1..] {
-                let ft = normal.dot(&y) - c0;
+            let (t0, y0, dy0) = samples[0];
+            let mut prev = (t0, normal.dot(&y0) - c0, normal.dot(&dy0));
+            for &(t, y, dy) in &samples[1..] {
+                let (ft, gt) = (normal.dot(&y) - c0, normal.dot(&dy));
+                let mut roots = [None, None];
                 if (prev.1 < 0.0) != (ft < 0.0) {
-                    let sc = crossing((e.a, e.b), (normal, c0), (prev.0, t), (prev.1, ft));
-                    let y = direction([e.a[0] + sc * e.b[0], e.a[1] + sc * e.b[1]]);
+                    roots[0] = Some(crossing(f, (prev.0, t), (prev.1, ft)));
+                } else if (prev.2 < 0.0) != (gt < 0.0) {
+                    // An extremum between the samples: the edge may graze the piece, crossing
+                    // it twice there (one side of the extremum each).
+                    let m = crossing(slope, (prev.0, t), (prev.2, gt));
+                    let fm = f(m);
+                    if (fm < 0.0) != (ft < 0.0) {
+                        roots = [
+                            Some(crossing(f, (prev.0, m), (prev.1, fm))),
+                            Some(crossing(f, (m, t), (fm, ft))),
+                        ];
+                    }
+                }
+                for sc in roots.into_iter().flatten() {
+                    let y = direction(at(sc));
                     if let Some(param) = on_piece(piece.edge, (x0, x1), (u, e1, e2), &y) {
                         ps.piece_cuts.push((p, param));
                         ps.edge_cuts.push((k, sc));
                     }
                 }
-                prev = (t, ft);
+                prev = (t, ft, gt);
             }
         }
     }
@@ -403,7 +482,7 @@ fn cut_cell(
             let inside = du >= cos_c && f.units.iter().all(|v| y.dot(v) <= du);
             if inside {
                 let curve = Curve::Angular { a: e.a, b: e.b, m };
-                add(s, curve, (r0, r1), i, zones_of_part);
+                add_edge(s, curve, (r0, r1), e.parts, i, zones_of_part);
             }
         }
     }
@@ -427,8 +506,12 @@ fn on_piece(
     match edge {
         Edge::Shared(_) => {
             let dx = [x1[0] - x0[0], x1[1] - x0[1]];
+            // A crossing at a vertex of the cell must be on one of its pieces at least (both
+            // is harmless: the sub-piece between is empty).
             let t = dot([x[0] - x0[0], x[1] - x0[1]], dx) / dot(dx, dx);
-            (0.0..=1.0).contains(&t).then_some(t)
+            (-VERTEX_SLACK..=1.0 + VERTEX_SLACK)
+                .contains(&t)
+                .then_some(t.clamp(0.0, 1.0))
         }
         Edge::Cap | Edge::Circle => {
             let rel = (x[1].atan2(x[0]) - x0[1].atan2(x0[0])).rem_euclid(TAU);
@@ -436,7 +519,13 @@ fn on_piece(
                 Edge::Circle => TAU,
                 _ => atan2_fast(cross(x0, x1), dot(x0, x1)).rem_euclid(TAU),
             };
-            (rel <= span).then_some(rel)
+            if rel <= span + VERTEX_SLACK {
+                Some(rel.min(span))
+            } else if rel >= TAU - VERTEX_SLACK {
+                Some(0.0)
+            } else {
+                None
+            }
         }
     }
 }
