@@ -394,7 +394,7 @@ mod tests {
         // `serde_json` wrote the object before `write_json` (pinned from `to_json`'s value,
         // the former writer, session 12); `write_json` must give the same bytes. Since session
         // 13 the polygons' masses are the contours' (the road's mass at the road frames is
-        // 0.9998232 exactly, from Python's `math.erf`: the contours give 0.999825, the grid
+        // 0.9998232 exactly, from Python's `math.erf`: the contours give 0.999823, the grid
         // gave 0.999822).
         let zones = zones();
         let params = AttentionParams::default();
@@ -429,7 +429,7 @@ mod tests {
         let pinned = [
             (
                 0,
-                r#"{"buffer_empty":null,"buffer_s":2.0,"p":{"elsewhere":0.000511,"forward_road":0.998417,"infotainment":0.001072},"p_frame":{"elsewhere":0.000175,"forward_road":0.999825,"infotainment":0.0},"zone":"forward_road"}"#,
+                r#"{"buffer_empty":null,"buffer_s":2.0,"p":{"elsewhere":0.000511,"forward_road":0.998417,"infotainment":0.001072},"p_frame":{"elsewhere":0.000177,"forward_road":0.999823,"infotainment":0.0},"zone":"forward_road"}"#,
             ),
             (
                 3,
@@ -437,7 +437,7 @@ mod tests {
             ),
             (
                 82,
-                r#"{"buffer_empty":{"duration_s":2.2,"end_s":8.2,"start_s":6.0},"buffer_s":0.0,"p":{"elsewhere":0.00005,"forward_road":0.999572,"infotainment":0.000378},"p_frame":{"elsewhere":0.000175,"forward_road":0.999825,"infotainment":0.0},"zone":"forward_road"}"#,
+                r#"{"buffer_empty":{"duration_s":2.2,"end_s":8.2,"start_s":6.0},"buffer_s":0.0,"p":{"elsewhere":0.00005,"forward_road":0.999572,"infotainment":0.000378},"p_frame":{"elsewhere":0.000177,"forward_road":0.999823,"infotainment":0.0},"zone":"forward_road"}"#,
             ),
         ];
         let texts: Vec<(u64, &str)> = texts.iter().map(|(i, t)| (*i, t.as_str())).collect();

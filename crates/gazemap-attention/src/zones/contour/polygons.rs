@@ -22,8 +22,8 @@
 //! piece within a sample step (curves that wind about each other within 3°) are not looked
 //! for. A sub-piece is then kept or left by its middle alone, so a missed crossing would cost
 //! the whole sub-piece (`an_edge_grazing_a_cut_off_circle_crosses_it_twice` in the tests, the
-//! defect of sign changes alone). The edges are integrated in parts of one sample step, finer
-//! where their model-space θ turns by more than [`MAX_TURN`] (near a model pole).
+//! defect of sign changes alone). The edges are integrated in parts over which their
+//! model-space θ turns by at most [`MAX_TURN`] (many near a model pole).
 //!
 //! **Where it does not apply** (the reference grid takes the frame): a polygon that holds a
 //! model pole or has a vertex within 0.1° of one, and a cell around a model pole that a polygon
@@ -47,9 +47,9 @@ use super::{
 pub(super) const SAMPLES_PER_RAD: f64 = 20.0;
 
 /// The largest turn of model-space θ (rad) along one part of a polygon's edge.
-const MAX_TURN: f64 = 0.25;
-/// The most parts per sample step of an edge (more: too near a model pole, the grid).
-const MAX_REFINE: usize = 64;
+const MAX_TURN: f64 = 0.5;
+/// The most parts of an edge (more: it winds too near a model pole; the grid).
+const MAX_PARTS: usize = 256;
 
 /// How far past a cell piece's end (in its parameter) a crossing still counts as on it.
 const VERTEX_SLACK: f64 = 1e-9;
@@ -72,8 +72,7 @@ pub(super) struct Frame<'a> {
 struct EdgeSamples {
     a: [f64; 2],
     b: [f64; 2],
-    /// Equal parts the edge is integrated in (at least one per sample step, more where its
-    /// model-space θ turns fast).
+    /// Equal parts the edge is integrated in (one per [`MAX_TURN`] of its model-space θ).
     parts: usize,
     first: usize,
     len: usize,
@@ -255,7 +254,7 @@ pub(super) fn add_parts(
             let count = ((length * SAMPLES_PER_RAD).ceil() as usize).max(2);
             step = step.max(length / count as f64);
             let first = ps.samples.len();
-            // The largest turn of model-space θ between neighbouring samples.
+            // The turn of model-space θ along the edge.
             let (mut turn, mut last) = (0.0f64, None);
             for j in 0..=count {
                 let t = j as f64 / count as f64;
@@ -263,23 +262,23 @@ pub(super) fn add_parts(
                 let my = to_model(y);
                 let theta = (-my.x).atan2(-my.z);
                 if let Some(prev) = last {
-                    turn = turn.max(wrap_near(theta - prev, 0.0).abs());
+                    turn += wrap_near(theta - prev, 0.0).abs();
                 }
                 last = Some(theta);
                 ps.samples
                     .push((t, y, derivative([a[0] + t * b[0], a[1] + t * b[1]], b)));
             }
-            // Parts short in θ, φ and in model θ (the far parts' chord bound, `super`, holds
-            // for nearly straight parts; near a model pole θ turns fast).
-            let refine = (turn / MAX_TURN).ceil().max(1.0) as usize;
-            if refine > MAX_REFINE {
+            // Parts of at most MAX_TURN of model θ (the far parts' chord bound, `super`, is for
+            // nearly straight parts; near a model pole θ turns fast).
+            let parts = (turn / MAX_TURN).ceil().max(1.0) as usize;
+            if parts > MAX_PARTS {
                 s.polygons = ps;
                 return Err(Fallback::Unsupported);
             }
             ps.edges.push(EdgeSamples {
                 a,
                 b,
-                parts: count * refine,
+                parts,
                 first,
                 len: count + 1,
             });
