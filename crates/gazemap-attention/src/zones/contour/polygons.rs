@@ -111,9 +111,17 @@ fn angles(y: &Vector3<f64>) -> (f64, f64) {
 
 /// The derivative of [`direction`] along `b`: `b_θ ∂v/∂θ + b_φ ∂v/∂φ` at `t`.
 fn derivative(t: [f64; 2], b: [f64; 2]) -> Vector3<f64> {
+    direction_and_derivative(t, b).1
+}
+
+/// [`direction`] and [`derivative`] at `t` (one `sin_cos` per angle).
+fn direction_and_derivative(t: [f64; 2], b: [f64; 2]) -> (Vector3<f64>, Vector3<f64>) {
     let (st, ct) = t[0].sin_cos();
     let (sp, cp) = t[1].sin_cos();
-    Vector3::new(-cp * ct, 0.0, cp * st) * b[0] + Vector3::new(sp * st, cp, sp * ct) * b[1]
+    (
+        Vector3::new(-cp * st, sp, -cp * ct),
+        Vector3::new(-cp * ct, 0.0, cp * st) * b[0] + Vector3::new(sp * st, cp, sp * ct) * b[1],
+    )
 }
 
 /// Where `f` vanishes between `lo` and `hi` (values `flo`, `fhi` of opposite signs): the
@@ -258,15 +266,14 @@ pub(super) fn add_parts(
             let (mut turn, mut last) = (0.0f64, None);
             for j in 0..=count {
                 let t = j as f64 / count as f64;
-                let y = direction([a[0] + t * b[0], a[1] + t * b[1]]);
+                let (y, dy) = direction_and_derivative([a[0] + t * b[0], a[1] + t * b[1]], b);
                 let my = to_model(y);
-                let theta = (-my.x).atan2(-my.z);
+                let theta = atan2_fast(-my.x, -my.z);
                 if let Some(prev) = last {
                     turn += wrap_near(theta - prev, 0.0).abs();
                 }
                 last = Some(theta);
-                ps.samples
-                    .push((t, y, derivative([a[0] + t * b[0], a[1] + t * b[1]], b)));
+                ps.samples.push((t, y, dy));
             }
             // Parts of at most MAX_TURN of model θ (the far parts' chord bound, `super`, is for
             // nearly straight parts; near a model pole θ turns fast).
