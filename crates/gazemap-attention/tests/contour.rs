@@ -25,51 +25,16 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+mod support;
+use support::{ANISOTROPIC, frame_of, model_angles, random_head};
+
 /// Largest per-zone difference of the contours from the converged columns: the accuracy the
 /// columns' pieces keep against the same reference (`the_pieces_agree_with_the_converged_columns`
 /// in `zones/columns.rs`).
 const TOL: f64 = 1e-3;
 
-/// The strongly anisotropic Eq. 1 frame (σ of the head's x, y, z in metres, as the study's
-/// drivers have them).
-const ANISOTROPIC: [f64; 3] = [0.02, 0.01, 0.03];
-
 fn study_markers() -> MarkerSet {
     Car::new(&Config::default().car).unwrap().markers().clone()
-}
-
-/// The model-space angles (θ, φ) of a camera-frame direction under `frame`.
-fn model_angles(dir: Vector3<f64>, frame: &TargetFrame) -> (f64, f64) {
-    let m = match frame {
-        TargetFrame::Camera => dir,
-        TargetFrame::Rotated(r) => r.inverse() * dir,
-        TargetFrame::Scaled(s) => dir.component_div(s).normalize(),
-    };
-    ((-m.x).atan2(-m.z), m.y.clamp(-1.0, 1.0).asin())
-}
-
-/// A head position of the simulated drivers (driver-camera frame, metres).
-fn random_head(rng: &mut ChaCha8Rng) -> Point3<f64> {
-    Point3::new(
-        rng.random_range(-0.05..0.05),
-        rng.random_range(0.0..0.1),
-        rng.random_range(0.65..0.85),
-    )
-}
-
-/// The four kinds of frame in turn: the camera, a rotated mean-head frame, a mild and a
-/// strongly anisotropic Eq. 1 scaling.
-fn frame_of(case: usize, rng: &mut ChaCha8Rng) -> TargetFrame {
-    match case % 4 {
-        0 => TargetFrame::Camera,
-        1 => TargetFrame::Rotated(Rotation3::from_euler_angles(
-            rng.random_range(-0.2..0.2),
-            rng.random_range(-0.3..0.3),
-            rng.random_range(-0.1..0.1),
-        )),
-        2 => TargetFrame::Scaled(Vector3::new(0.45, 0.2, 0.25)),
-        _ => TargetFrame::Scaled(Vector3::from(ANISOTROPIC)),
-    }
 }
 
 /// A random Gaussian near a random marker of `markers` seen from `head`: σ 2°–13°, the mean

@@ -16,19 +16,12 @@ use gazemap_study::Config;
 use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use gazemap_study::simulator::car::Car;
-use nalgebra::{Point3, Rotation3, Vector3};
+use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The model angles of a camera direction under `frame`.
-fn model_angles(dir: Vector3<f64>, frame: &TargetFrame) -> (f64, f64) {
-    let m = match frame {
-        TargetFrame::Camera => dir,
-        TargetFrame::Rotated(r) => r.inverse() * dir,
-        TargetFrame::Scaled(s) => dir.component_div(s).normalize(),
-    };
-    ((-m.x).atan2(-m.z), m.y.clamp(-1.0, 1.0).asin())
-}
+mod support;
+use support::{frame_of, model_angles, random_head};
 
 /// The masses of `g` by the default method, checked finite, non-negative and summing to 1,
 /// and whether the contours gave them.
@@ -164,21 +157,8 @@ fn polygons_cut_out_of_cells_agree_with_the_lattice() {
     let mut work = MassWorkspace::default();
     let (mut worst, mut contours, cases) = (0.0f64, 0, 48);
     for case in 0..cases {
-        let head = Point3::new(
-            rng.random_range(-0.05..0.05),
-            rng.random_range(0.0..0.1),
-            rng.random_range(0.65..0.85),
-        );
-        let frame = match case % 4 {
-            0 => TargetFrame::Camera,
-            1 => TargetFrame::Rotated(Rotation3::from_euler_angles(
-                rng.random_range(-0.2..0.2),
-                rng.random_range(-0.3..0.3),
-                rng.random_range(-0.1..0.1),
-            )),
-            2 => TargetFrame::Scaled(Vector3::new(0.45, 0.2, 0.25)),
-            _ => TargetFrame::Scaled(Vector3::new(0.02, 0.01, 0.03)),
-        };
+        let head = random_head(&mut rng);
+        let frame = frame_of(case, &mut rng);
         // The camera direction the Gaussian is centred near.
         let near = if case % 3 == 2 {
             let id = ids[rng.random_range(0..ids.len())];
