@@ -26,7 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 mod support;
-use support::{ANISOTROPIC, frame_of, model_angles, random_head};
+use support::{ANISOTROPIC, frame_of, gaussian_near, model_angles, random_head};
 
 /// Largest per-zone difference of the contours from the converged columns: the accuracy the
 /// columns' pieces keep against the same reference (`the_pieces_agree_with_the_converged_columns`
@@ -52,19 +52,7 @@ fn random_gaussian(
         (markers.get(id).unwrap().position_m - head).normalize(),
         frame,
     );
-    AngleGaussian {
-        dist: GazeDistribution {
-            theta: t + rng.random_range(-15f64..15.0).to_radians(),
-            phi: (p + rng.random_range(-15f64..15.0).to_radians()).clamp(-1.5, 1.5),
-            sd_theta: rng.random_range(2f64..13.0).to_radians(),
-            sd_phi: rng.random_range(2f64..13.0).to_radians(),
-        },
-        rho: if case % 2 == 1 {
-            rng.random_range(-0.6..0.6)
-        } else {
-            0.0
-        },
-    }
+    gaussian_near((t, p), 15.0, case, rng)
 }
 
 /// Which method gave a case's masses, from the change of the contour counters.

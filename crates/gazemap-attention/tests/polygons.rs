@@ -21,7 +21,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod support;
-use support::{frame_of, model_angles, random_head};
+use support::{frame_of, gaussian_near, model_angles, random_head};
 
 /// The masses of `g` by the default method, checked finite, non-negative and summing to 1,
 /// and whether the contours gave them.
@@ -178,19 +178,7 @@ fn polygons_cut_out_of_cells_agree_with_the_lattice() {
             Vector3::new(-f.cos() * t.sin(), f.sin(), -f.cos() * t.cos())
         };
         let (t, p) = model_angles(near, &frame);
-        let g = AngleGaussian {
-            dist: GazeDistribution {
-                theta: t + rng.random_range(-5f64..5.0).to_radians(),
-                phi: p + rng.random_range(-5f64..5.0).to_radians(),
-                sd_theta: rng.random_range(2f64..13.0).to_radians(),
-                sd_phi: rng.random_range(2f64..13.0).to_radians(),
-            },
-            rho: if case % 2 == 1 {
-                rng.random_range(-0.6..0.6)
-            } else {
-                0.0
-            },
-        };
+        let g = gaussian_near((t, p), 5.0, case, &mut rng);
         let (m, by_contours) = masses(&zones, &g, &frame, &head, &mut work);
         contours += usize::from(by_contours);
         let mut reference = vec![0.0; zones.len()];

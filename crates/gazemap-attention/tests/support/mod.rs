@@ -1,8 +1,10 @@
 //! What the zone-mass tests share: the Eq. 1 frames they draw, head positions of the
-//! simulated drivers, and the model angles of a camera direction.
+//! simulated drivers, the model angles of a camera direction and Gaussians around them.
 
 #![allow(dead_code)]
 
+use gazemap_attention::AngleGaussian;
+use gazemap_study::GazeDistribution;
 use gazemap_study::model::TargetFrame;
 use nalgebra::{Point3, Rotation3, Vector3};
 use rand::Rng;
@@ -43,5 +45,28 @@ pub fn frame_of(case: usize, rng: &mut ChaCha8Rng) -> TargetFrame {
         )),
         2 => TargetFrame::Scaled(Vector3::new(0.45, 0.2, 0.25)),
         _ => TargetFrame::Scaled(Vector3::from(ANISOTROPIC)),
+    }
+}
+
+/// A random Gaussian around the model angles `(θ, φ)`: the mean within `spread_deg` of them
+/// (φ kept within ±1.5 rad), σ 2°–13°, ρ up to ±0.6 in every other case.
+pub fn gaussian_near(
+    (t, p): (f64, f64),
+    spread_deg: f64,
+    case: usize,
+    rng: &mut ChaCha8Rng,
+) -> AngleGaussian {
+    AngleGaussian {
+        dist: GazeDistribution {
+            theta: t + rng.random_range(-spread_deg..spread_deg).to_radians(),
+            phi: (p + rng.random_range(-spread_deg..spread_deg).to_radians()).clamp(-1.5, 1.5),
+            sd_theta: rng.random_range(2f64..13.0).to_radians(),
+            sd_phi: rng.random_range(2f64..13.0).to_radians(),
+        },
+        rho: if case % 2 == 1 {
+            rng.random_range(-0.6..0.6)
+        } else {
+            0.0
+        },
     }
 }
